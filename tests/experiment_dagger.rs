@@ -23,6 +23,7 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
         override_on_mm: 12.0,
         override_off_mm: 6.0,
         override_delay_s: 0.3,
+        no_override_hold: false,
         hidden: 4,
         threads: Some(1),
         no_plots: false,

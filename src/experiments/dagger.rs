@@ -106,6 +106,10 @@ pub struct DaggerArgs {
     /// The patient's reaction time before pressing the override key (s).
     #[arg(long, default_value_t = OverrideRule::default().delay_s)]
     pub override_delay_s: f64,
+    /// The patient lets go of the off key as soon as the model stops by itself during a return,
+    /// instead of holding it until tracking resumes.
+    #[arg(long)]
+    pub no_override_hold: bool,
     /// LSTM units.
     #[arg(long, default_value_t = 100)]
     pub hidden: usize,
@@ -350,6 +354,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         on_mm: a.override_on_mm,
         off_mm: a.override_off_mm,
         delay_s: a.override_delay_s,
+        hold_returning: !a.no_override_hold,
     };
     let (mut overrides, mut overrides_returning) = (0usize, 0usize);
     let mut rounds = Vec::new();

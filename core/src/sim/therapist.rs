@@ -494,6 +494,13 @@ pub struct OverrideRule {
     /// Reaction time (s) from wanting to override to pressing the key.
     #[serde(default)]
     pub delay_s: f64,
+    /// Once the patient has had to press "off" during a return, they hold the key until tracking
+    /// resumes, whatever the model would do (with the force off they cannot feel what it wants), and
+    /// from then on they hold it through every return from its first frame: they end each pass
+    /// themselves, so the return is an event they plan, not one they react to. Without it the key
+    /// is pressed `delay_s` after each assisted return starts and let go the moment the model stops.
+    #[serde(default)]
+    pub hold_returning: bool,
 }
 
 impl Default for OverrideRule {
@@ -502,6 +509,7 @@ impl Default for OverrideRule {
             on_mm: 12.0,
             off_mm: 6.0,
             delay_s: 0.3,
+            hold_returning: true,
         }
     }
 }
@@ -514,6 +522,12 @@ pub struct OverrideKey {
     pub rule: OverrideRule,
     /// What the patient wants and since when (s).
     pending: Option<(bool, f64)>,
+    /// The off key is held through the rest of this return ([`OverrideRule::hold_returning`]).
+    held: bool,
+    /// The patient has learned that the model assists returns and holds the key from their start.
+    anticipate: bool,
+    /// The previous state was tracking.
+    was_tracking: bool,
 }
 
 impl OverrideKey {
@@ -522,12 +536,32 @@ impl OverrideKey {
         OverrideKey {
             rule,
             pending: None,
+            held: false,
+            anticipate: false,
+            was_tracking: true,
         }
     }
 
     /// The override in force at time `t` (s, increasing) given the state and the model's decision:
     /// `Some(decision)` once the rule has wanted that decision for `delay_s`, else `None`.
     pub fn press(&mut self, state: &LocalState, model_assist: bool, t: f64) -> Option<bool> {
+        let return_starts = self.was_tracking && !state.tracking();
+        self.was_tracking = state.tracking();
+        if state.tracking() {
+            self.held = false;
+        } else if self.held || (return_starts && self.anticipate) {
+            self.held = true;
+            return Some(false);
+        }
+        let pressed = self.want(state, model_assist, t);
+        if pressed == Some(false) && !state.tracking() && self.rule.hold_returning {
+            self.held = true;
+            self.anticipate = true;
+        }
+        pressed
+    }
+
+    fn want(&mut self, state: &LocalState, model_assist: bool, t: f64) -> Option<bool> {
         match self.rule.decide(state, model_assist) {
             None => {
                 self.pending = None;
@@ -766,6 +800,7 @@ mod tests {
     fn override_key_presses_after_the_reaction_delay_and_lets_go_at_once() {
         let rule = OverrideRule {
             delay_s: 0.3,
+            hold_returning: false,
             ..OverrideRule::default()
         };
         let mut key = OverrideKey::new(rule);
@@ -789,5 +824,36 @@ mod tests {
             OverrideKey::new(instant).press(&returning, true, 0.0),
             Some(false)
         );
+    }
+
+    #[test]
+    fn override_key_holds_off_through_the_rest_of_a_return() {
+        let rule = OverrideRule {
+            delay_s: 0.1,
+            ..OverrideRule::default()
+        };
+        assert!(rule.hold_returning);
+        let mut key = OverrideKey::new(rule);
+        let returning = st(20.0, 0.0, false);
+        // Not pressed before the model assists, nor during the reaction delay.
+        assert_eq!(key.press(&returning, false, 0.0), None);
+        assert_eq!(key.press(&returning, true, 0.1), None);
+        assert_eq!(key.press(&returning, true, 0.2), Some(false));
+        // Held although the model would now stop by itself, and although it would assist again.
+        assert_eq!(key.press(&returning, false, 0.3), Some(false));
+        assert_eq!(key.press(&returning, true, 0.4), Some(false));
+        // Tracking resumes: let go, and the tracking rule applies afresh.
+        let tracking = st(9.0, 0.0, true);
+        assert_eq!(key.press(&tracking, true, 0.5), None);
+        assert_eq!(key.press(&tracking, false, 0.6), None);
+        // Having learned that the model assists returns, the patient holds the key through the next
+        // one from its first frame, whatever the model does.
+        assert_eq!(key.press(&returning, false, 0.7), Some(false));
+        assert_eq!(key.press(&returning, true, 0.8), Some(false));
+        assert_eq!(key.press(&tracking, false, 0.9), None);
+        // A patient who never had to override a return never holds the key before the model acts.
+        let mut fresh = OverrideKey::new(rule);
+        assert_eq!(fresh.press(&tracking, false, 0.0), None);
+        assert_eq!(fresh.press(&returning, false, 0.1), None);
     }
 }
