@@ -18,6 +18,7 @@ fn cfg(root: &Path, warm: bool, beta: f32, epochs: usize) -> RetrainConfig {
         models_dir: root.join("models"),
         beta,
         warm_start: warm,
+        reaction_s: dagger::DEFAULT_REACTION_S,
         train: tiny(epochs),
         promote: true,
     }
@@ -52,11 +53,19 @@ fn retrain_warm_starts_adds_beta_weighted_override_windows_and_promotes() {
         "overridden rows have source 3"
     );
 
-    let g = dagger::gather(&dir.path().join("data"), "p1", 30, 20.0).unwrap();
+    let g = dagger::gather(&dir.path().join("data"), "p1", 30, 20.0, 0.0).unwrap();
     assert_eq!(
         g.override_windows,
         overridden.iter().filter(|&&k| k >= 29).count()
     );
+    // With a reaction time, the model's decisions just before each press are added, never removed.
+    let labels = dagger::reaction_labels(&dg, 0.3);
+    let covered: Vec<usize> = (0..dg.len())
+        .filter(|&k| labels[k] != 0 && k >= 29)
+        .collect();
+    let gr = dagger::gather(&dir.path().join("data"), "p1", 30, 20.0, 0.3).unwrap();
+    assert_eq!(gr.override_windows, covered.len());
+    assert!(gr.override_windows >= g.override_windows);
     assert_eq!(g.demo_windows, 15 * 30 - 29);
     assert!(g.ds.weights[..g.demo_windows].iter().all(|&w| w == 1.0));
     assert!(g.ds.weights[g.demo_windows..].iter().all(|&w| w == 20.0));

@@ -5,28 +5,26 @@
 //! force, and the watchdog latch (a stale command ramps assistance off and keeps it off until a new
 //! ASSIST). No clocks, threads, locks or allocation: the runner adapts it to the device and to time.
 
-use iart_core::control::{er_force, target_point, Phase};
+use iart_core::control::{er_force, target_point, ForceLimits, ForceShaper, Phase};
 use iart_core::curves::{Curve, CurveError};
 use iart_core::features::{local_state, Tracker, TrackerConfig};
-use iart_core::vec3::{add, is_finite, norm, scale, sub, V3};
+use iart_core::vec3::{is_finite, norm, sub, V3};
 
 /// Default stiffness Kp (N/mm), from `iart_core::control`.
 pub const DEFAULT_KP_N_PER_MM: f64 = iart_core::control::DEFAULT_KP_N_PER_MM;
 /// Default damping Kd (N·s/mm), from `iart_core::control`.
 pub const DEFAULT_KD_N_S_PER_MM: f64 = iart_core::control::DEFAULT_KD_N_S_PER_MM;
-/// Default force clamp (N): the Touch's continuous force.
-pub const DEFAULT_MAX_FORCE_N: f64 = 0.88;
+/// Default force clamp (N): the Touch's continuous force, from `iart_core::control`.
+pub const DEFAULT_MAX_FORCE_N: f64 = iart_core::control::DEFAULT_MAX_FORCE_N;
 /// The Geomagic Touch's nominal peak force (N).
 pub const TOUCH_PEAK_FORCE_N: f64 = 3.3;
 /// The Geomagic Touch's nominal continuous force (N).
 pub const TOUCH_CONTINUOUS_FORCE_N: f64 = 0.88;
-/// Default on/off ramp of the assistance gain (s).
-pub const DEFAULT_RAMP_S: f64 = 0.1;
-/// Default limit on the rate of change of the force vector (N/s). At 20 N/s the whole 0.88 N range takes
-/// 44 ms: faster than the default gain ramp (0.88 N / 0.1 s = 8.8 N/s), so ramps are never distorted, but
-/// it smooths the steps that the ER law itself can produce (a new TRAJECTORY, a closest point that
-/// re-seats, a velocity spike in the damping term).
-pub const DEFAULT_RATE_LIMIT_N_PER_S: f64 = 20.0;
+/// Default on/off ramp of the assistance gain (s), from `iart_core::control`.
+pub const DEFAULT_RAMP_S: f64 = iart_core::control::DEFAULT_RAMP_S;
+/// Default limit on the rate of change of the force vector (N/s), from `iart_core::control` (which says
+/// why 20 N/s).
+pub const DEFAULT_RATE_LIMIT_N_PER_S: f64 = iart_core::control::DEFAULT_RATE_LIMIT_N_PER_S;
 /// Default longest time step the servo integrates at once (s): a late tick never buys a bigger change.
 pub const DEFAULT_MAX_DT_S: f64 = 0.005;
 /// Servo rate the bridge runs at (Hz).
@@ -264,10 +262,8 @@ pub struct Servo {
     cfg: ServoConfig,
     /// The current reference curve; `None` before the first TRAJECTORY (no force, NaN features).
     reference: Option<Box<Reference>>,
-    /// Assistance gain in `[0, 1]`, ramped linearly towards 1 (on) or 0 (off).
-    gain: f64,
-    /// The force commanded at the last step (N); the rate limit is relative to it.
-    force: V3,
+    /// Gain ramp, clamp and rate limit (shared with the simulator), and the last force commanded.
+    shaper: ForceShaper,
     /// `Some(assist_seq)` while latched off by the watchdog: cleared by a different `assist_seq`.
     latched: Option<u32>,
     /// Whether assistance was effectively on at the last step (on, not stale, not latched, reference).
@@ -283,8 +279,7 @@ impl Servo {
         Ok(Servo {
             cfg,
             reference: None,
-            gain: 0.0,
-            force: [0.0; 3],
+            shaper: ForceShaper::new(),
             latched: None,
             active: false,
             features: NO_FEATURES,
@@ -309,12 +304,12 @@ impl Servo {
 
     /// The assistance gain in `[0, 1]`.
     pub fn gain(&self) -> f64 {
-        self.gain
+        self.shaper.gain()
     }
 
     /// The force commanded at the last step (N).
     pub fn force(&self) -> V3 {
-        self.force
+        self.shaper.force()
     }
 
     /// Whether assistance was effectively on at the last step.
@@ -385,41 +380,12 @@ impl Servo {
         self.active =
             cmd.on && !cmd.stale && self.latched.is_none() && self.reference.is_some() && finite;
 
-        // Linear gain ramp.
-        let target_gain = if self.active { 1.0 } else { 0.0 };
-        let max_dg = if self.cfg.ramp_s > 0.0 {
-            dt / self.cfg.ramp_s
-        } else {
-            1.0
+        let limits = ForceLimits {
+            clamp_n: self.cfg.clamp_n(),
+            ramp_s: self.cfg.ramp_s,
+            rate_limit_n_per_s: self.cfg.rate_limit_n_per_s,
         };
-        self.gain += (target_gain - self.gain).clamp(-max_dg, max_dg);
-        self.gain = self.gain.clamp(0.0, 1.0);
-
-        // Clamp the desired force.
-        let clamp = self.cfg.clamp_n();
-        let mut desired = scale(raw, self.gain);
-        let n = norm(desired);
-        if n > clamp {
-            desired = scale(desired, clamp / n);
-        }
-
-        // Rate limit: move from the last force towards the desired one by at most rate · dt. The result
-        // lies on the segment between two points inside the clamp ball, so it stays inside it.
-        let delta = sub(desired, self.force);
-        let dn = norm(delta);
-        let max_df = self.cfg.rate_limit_n_per_s * dt;
-        let mut f = if dn <= max_df {
-            desired
-        } else {
-            add(self.force, scale(delta, max_df / dn))
-        };
-        // Guard against rounding at the boundary.
-        let fn_ = norm(f);
-        if fn_ > clamp {
-            f = scale(f, clamp / fn_);
-        }
-        self.force = f;
-        f
+        self.shaper.step(raw, self.active, dt, &limits)
     }
 }
 

@@ -1,7 +1,8 @@
 //! The paper's error-reduction (ER) law `u = Kp (x_d - x) - Kd xdot` when `d > r`, else 0, and the
 //! choice of the target `x_d`: the closest point on the curve (`r = 0`, iART), the nearest point on the
 //! surface of the no-error tube of radius `r` around the curve, or the start point while returning.
-//! Pure values in, values out; the haptic bridge adds clamps and ramps on top.
+//! Pure values in, values out; [`ForceShaper`] adds what the haptic bridge applies on top (gain ramp,
+//! clamp, rate limit), so the bridge and the simulator shape the force with one piece of code.
 //!
 //! Units: positions in mm, velocities in mm/s, `Kp` in N/mm, `Kd` in N·s/mm, force in N.
 
@@ -9,12 +10,115 @@ use serde::{Deserialize, Serialize};
 
 use crate::curves::Curve;
 use crate::features::Closest;
-use crate::vec3::{add, dist, scale, sub, V3};
+use crate::vec3::{add, dist, norm, scale, sub, V3};
 
 /// Default stiffness (N/mm).
 pub const DEFAULT_KP_N_PER_MM: f64 = 0.1;
 /// Default damping (N·s/mm): the paper's 0.001 reinterpreted in iART units.
 pub const DEFAULT_KD_N_S_PER_MM: f64 = 0.001;
+
+/// Default force clamp (N): the Geomagic Touch's continuous force.
+pub const DEFAULT_MAX_FORCE_N: f64 = 0.88;
+/// Default on/off ramp of the assistance gain (s).
+pub const DEFAULT_RAMP_S: f64 = 0.1;
+/// Default limit on the rate of change of the force vector (N/s). At 20 N/s the whole 0.88 N range takes
+/// 44 ms: faster than the default gain ramp (0.88 N / 0.1 s = 8.8 N/s), so ramps are never distorted, but
+/// it smooths the steps that the ER law itself can produce (a new TRAJECTORY, a closest point that
+/// re-seats, a velocity spike in the damping term).
+pub const DEFAULT_RATE_LIMIT_N_PER_S: f64 = 20.0;
+
+/// What is applied to the ER force before it reaches the hand: the bridge's limits. Units: N, s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ForceLimits {
+    /// Largest |F| (N).
+    pub clamp_n: f64,
+    /// Duration of the linear on/off ramp of the assistance gain (s); 0 switches at once.
+    pub ramp_s: f64,
+    /// Largest rate of change of the force vector (N/s).
+    pub rate_limit_n_per_s: f64,
+}
+
+impl Default for ForceLimits {
+    /// The bridge's defaults.
+    fn default() -> Self {
+        ForceLimits {
+            clamp_n: DEFAULT_MAX_FORCE_N,
+            ramp_s: DEFAULT_RAMP_S,
+            rate_limit_n_per_s: DEFAULT_RATE_LIMIT_N_PER_S,
+        }
+    }
+}
+
+/// The state of the force shaping between steps: the assistance gain and the last force. Plain values;
+/// [`ForceShaper::step`] neither allocates nor locks.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ForceShaper {
+    /// Assistance gain in `[0, 1]`, ramped linearly towards 1 (on) or 0 (off).
+    gain: f64,
+    /// The force at the last step (N); the rate limit is relative to it.
+    force: V3,
+}
+
+impl ForceShaper {
+    /// At rest: gain 0, force 0.
+    pub fn new() -> ForceShaper {
+        ForceShaper::default()
+    }
+
+    /// The current gain in `[0, 1]`.
+    pub fn gain(&self) -> f64 {
+        self.gain
+    }
+
+    /// The force of the last step (N).
+    pub fn force(&self) -> V3 {
+        self.force
+    }
+
+    /// One step of `dt` seconds (finite, ≥ 0): the gain moves by at most `dt / ramp_s` towards 1 when
+    /// `active`, else towards 0; the desired force `gain · raw` is clamped to `clamp_n`; the output moves
+    /// from the last force towards it by at most `rate_limit · dt`. Guarantees `|F| <= clamp_n` and
+    /// `|F - F_prev| <= rate_limit · dt` for any `raw` (a non-finite `raw` counts as zero).
+    pub fn step(&mut self, raw: V3, active: bool, dt: f64, lim: &ForceLimits) -> V3 {
+        let raw = if raw.iter().all(|v| v.is_finite()) {
+            raw
+        } else {
+            [0.0; 3]
+        };
+        let target_gain = if active { 1.0 } else { 0.0 };
+        let max_dg = if lim.ramp_s > 0.0 {
+            dt / lim.ramp_s
+        } else {
+            1.0
+        };
+        self.gain += (target_gain - self.gain).clamp(-max_dg, max_dg);
+        self.gain = self.gain.clamp(0.0, 1.0);
+
+        let clamp = lim.clamp_n;
+        let mut desired = scale(raw, self.gain);
+        let n = norm(desired);
+        if n > clamp {
+            desired = scale(desired, clamp / n);
+        }
+        // Move from the last force towards the desired one by at most rate · dt. The result lies on the
+        // segment between two points inside the clamp ball, so it stays inside it.
+        let delta = sub(desired, self.force);
+        let dn = norm(delta);
+        let max_df = lim.rate_limit_n_per_s * dt;
+        let mut f = if dn <= max_df {
+            desired
+        } else {
+            add(self.force, scale(delta, max_df / dn))
+        };
+        // Guard against rounding at the boundary.
+        let fn_ = norm(f);
+        if fn_ > clamp {
+            f = scale(f, clamp / fn_);
+        }
+        self.force = f;
+        f
+    }
+}
 
 /// Task phase, with the wire codes of the ASSIST frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -115,7 +219,6 @@ pub fn target_point(curve: &Curve, closest: &Closest, x: V3, phase: Phase, r: f6
 mod tests {
     use super::*;
     use crate::features::closest_point;
-    use crate::vec3::norm;
 
     fn line() -> Curve {
         Curve::from_points(&[[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]], 1.0).unwrap()
@@ -169,5 +272,37 @@ mod tests {
         let t = target_point(&c, &cl, x, Phase::Returning, 0.0);
         assert_eq!(t.x_d, [0.0; 3]);
         assert!((t.d - norm(x)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn shaper_ramps_clamps_and_rate_limits() {
+        let lim = ForceLimits::default();
+        let mut sh = ForceShaper::new();
+        let raw = [0.3, 0.0, 0.0];
+        // Ramp: after 50 ms at 1 kHz the gain is 0.5 and the force half the raw force.
+        let mut f = [0.0; 3];
+        for _ in 0..50 {
+            f = sh.step(raw, true, 0.001, &lim);
+        }
+        assert!((sh.gain() - 0.5).abs() < 1e-9, "{}", sh.gain());
+        assert!((f[0] - 0.15).abs() < 1e-9, "{f:?}");
+        // Clamp: a large raw force is cut to clamp_n once the gain is 1.
+        for _ in 0..200 {
+            f = sh.step([0.0, 10.0, 0.0], true, 0.001, &lim);
+        }
+        assert!((norm(f) - lim.clamp_n).abs() < 1e-9, "{f:?}");
+        // Rate limit: a reversal moves by at most rate · dt per step.
+        let before = sh.force();
+        let after = sh.step([0.0, -10.0, 0.0], true, 0.001, &lim);
+        assert!(norm(sub(after, before)) <= lim.rate_limit_n_per_s * 0.001 + 1e-12);
+        // Off: ramps down and reaches exactly zero.
+        for _ in 0..200 {
+            f = sh.step([0.0, -10.0, 0.0], false, 0.001, &lim);
+        }
+        assert_eq!(f, [0.0; 3]);
+        assert_eq!(sh.gain(), 0.0);
+        // Non-finite raw counts as zero.
+        let mut sh = ForceShaper::new();
+        assert_eq!(sh.step([f64::NAN, 0.0, 0.0], true, 0.001, &lim), [0.0; 3]);
     }
 }

@@ -1,6 +1,7 @@
 //! Simulated patient and world: determinism, stability across step sizes, the assistance force really
 //! reducing error, and presets that differ.
 
+use iart_core::control::ForceLimits;
 use iart_core::curves::build;
 use iart_core::features::global_state;
 use iart_core::sim::{
@@ -252,6 +253,53 @@ fn world_rejects_bad_config() {
     let mut cfg = WorldConfig::default();
     cfg.er.kp = -1.0;
     assert!(matches!(bad(cfg), Some(SimError::BadGains(_))));
+    let cfg = WorldConfig {
+        limits: Some(ForceLimits {
+            clamp_n: f64::NAN,
+            ..ForceLimits::default()
+        }),
+        ..WorldConfig::default()
+    };
+    assert!(matches!(bad(cfg), Some(SimError::BadGains(_))));
+}
+
+#[test]
+fn bridge_limits_cap_the_simulated_force_that_the_ideal_law_exceeds() {
+    let run = |limits: Option<ForceLimits>| {
+        let cfg = WorldConfig {
+            seed: 5,
+            limits,
+            ..WorldConfig::default()
+        };
+        let mut w = World::new(curve("line"), Subject::preset(5).unwrap(), history(), cfg).unwrap();
+        w.set_mode(AssistMode::Always);
+        let samples = w.run(30.0);
+        (w.max_force_n(), mean_tracking_error(&samples))
+    };
+    let (ideal, _) = run(None);
+    let lim = ForceLimits::default();
+    let (capped, e_capped) = run(Some(lim));
+    // Returns start 130 mm from the start point: Kp = 0.1 N/mm asks for ~13 N there.
+    assert!(ideal > 2.0 * lim.clamp_n, "ideal peak {ideal} N");
+    assert!(capped <= lim.clamp_n + 1e-9, "capped peak {capped} N");
+    assert!(
+        capped > 0.8 * lim.clamp_n,
+        "the capped force still pulls: {capped} N"
+    );
+    // Still assistance: the error is below what the patient makes alone.
+    let mut w = World::new(
+        curve("line"),
+        Subject::preset(5).unwrap(),
+        history(),
+        WorldConfig {
+            seed: 5,
+            ..WorldConfig::default()
+        },
+    )
+    .unwrap();
+    w.set_mode(AssistMode::Never);
+    let e_alone = mean_tracking_error(&w.run(30.0));
+    assert!(e_capped < e_alone, "capped {e_capped} vs alone {e_alone}");
 }
 
 #[test]

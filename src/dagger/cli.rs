@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use super::{retrain, RetrainConfig, DEFAULT_BETA, FRESH_EPOCHS, WARM_EPOCHS};
+use super::{retrain, RetrainConfig, DEFAULT_BETA, DEFAULT_REACTION_S, FRESH_EPOCHS, WARM_EPOCHS};
 use crate::train::TrainConfig;
 
 /// Flags of `iart retrain`.
@@ -19,6 +19,10 @@ pub struct RetrainArgs {
     /// Fine-tune the current model instead of training from scratch.
     #[arg(long)]
     pub warm_start: bool,
+    /// The patient's reaction time (s): the model's decision over this long before each run of
+    /// overrides is taken as overridden too (0: only the pressed rows).
+    #[arg(long, default_value_t = DEFAULT_REACTION_S)]
+    pub reaction_s: f64,
     /// The recordings directory.
     #[arg(long, default_value = "data")]
     pub data: PathBuf,
@@ -61,6 +65,7 @@ impl RetrainArgs {
             models_dir: self.models.clone(),
             beta: self.beta,
             warm_start: self.warm_start,
+            reaction_s: self.reaction_s,
             train: TrainConfig {
                 epochs: self.epochs.unwrap_or(if self.warm_start {
                     WARM_EPOCHS

@@ -13,6 +13,13 @@
 //!   the server records `source` 3 for them). Target: label 2 → 1, label 1 → 0. A window ends at each such
 //!   row and takes its `window − 1` predecessors from the same recording; an override in the first
 //!   `window − 1` rows has no full window and is skipped (counted in the outcome).
+//! - **Reaction time** (`--reaction-s`, default [`DEFAULT_REACTION_S`]): a key press lags what it reacts
+//!   to, so the first row of each run of overrides also corrects the model's decision over the
+//!   `reaction_s` before it. Those preceding rows are labelled as the override, but only while the model
+//!   itself was deciding (source 1) and deciding what the override reversed (assist on before an "off"
+//!   press, off before an "on" press). Without it the moment the model switches on wrongly is never
+//!   labelled: the patient's "off" starts a reaction time later, and a model that switches on early in
+//!   every return keeps doing so ([`reaction_labels`]). 0 uses the pressed rows only.
 //! - **β in the loss**: the trainer's loss is `L = Σ_j w_j (p_j − y_j)² / Σ_j w_j` over a batch, and each
 //!   override window has `w_j = β` (demonstration windows 1). So β multiplies the *squared* error — "β
 //!   times" as the paper says, the same as repeating each override window β times. The alternative, scaling
@@ -36,13 +43,16 @@ use sha2::Digest;
 
 use crate::eval::Metrics;
 use crate::model::{self, Backend, ModelError};
-use crate::recording::{self, Recording, RecordingError, Sidecar};
+use crate::recording::{self, Recording, RecordingError, Row, Sidecar};
 use crate::registry::{Entry, Registry, RegistryError};
 use crate::server::models::DEFAULT_MODEL;
 use crate::train::{self, data::check_recording, DataError, Dataset, TrainConfig, TrainError};
+use iart_protocol::Source;
 
 /// Default β (the paper).
 pub const DEFAULT_BETA: f32 = 20.0;
+/// Default reaction time (s) an override is taken to lag the decision it corrects.
+pub const DEFAULT_REACTION_S: f64 = 0.3;
 /// Default epochs of a warm-start fine-tune.
 pub const WARM_EPOCHS: usize = 12;
 /// Default epochs from scratch (the paper).
@@ -123,6 +133,8 @@ pub struct RetrainConfig {
     pub beta: f32,
     /// Fine-tune the current model instead of training from scratch.
     pub warm_start: bool,
+    /// How far (s) before each run of overrides the model's decision is also taken as overridden.
+    pub reaction_s: f64,
     /// Trainer settings (`hidden` ignored on a warm start).
     pub train: TrainConfig,
     /// Make the new model current.
@@ -146,6 +158,8 @@ pub struct UsedRecording {
     pub overrides: usize,
     /// Overrides too early for a full window (dagger).
     pub overrides_skipped: usize,
+    /// Rows before an override labelled as it by the reaction time (dagger), included in `overrides`.
+    pub reaction_rows: usize,
 }
 
 /// χ ∪ χ_o for one patient, ready to train on.
@@ -212,16 +226,50 @@ pub fn overridden_rows(rec: &Recording) -> Vec<usize> {
         .collect()
 }
 
+/// The labels of a dagger recording's rows once each run of overrides also covers the model's decision
+/// over the `reaction_s` before it (see the module doc): `labels[k]` is the row's own label, or the
+/// override's for a covered row. Pure.
+pub fn reaction_labels(rows: &[Row], reaction_s: f64) -> Vec<u8> {
+    let mut labels: Vec<u8> = rows.iter().map(|r| r.label).collect();
+    if !(reaction_s.is_finite() && reaction_s > 0.0) {
+        return labels;
+    }
+    for k in 0..rows.len() {
+        let l = rows[k].label;
+        let starts_run = l != 0 && (k == 0 || rows[k - 1].label != l);
+        if !starts_run {
+            continue;
+        }
+        // The model decision this press reverses: on before an "off" (1), off before an "on" (2).
+        let reversed = u8::from(l == 1);
+        for j in (0..k).rev() {
+            let r = &rows[j];
+            let in_time = rows[k].t - r.t <= reaction_s + 1e-9;
+            if !in_time || r.label != 0 || r.source != Source::Model as u8 || r.assist != reversed {
+                break;
+            }
+            labels[j] = l;
+        }
+    }
+    labels
+}
+
 /// Reads and checks every recording of `patient` and builds χ ∪ χ_o (pure apart from reading files).
 pub fn gather(
     data_dir: &Path,
     patient: &str,
     window: usize,
     beta: f32,
+    reaction_s: f64,
 ) -> Result<Gathered, DaggerError> {
     if !(beta.is_finite() && beta > 0.0) {
         return Err(DaggerError::Config(format!(
             "--beta {beta} must be finite and > 0"
+        )));
+    }
+    if !(reaction_s.is_finite() && reaction_s >= 0.0) {
+        return Err(DaggerError::Config(format!(
+            "--reaction-s {reaction_s} must be finite and >= 0"
         )));
     }
     crate::server::session::validate_patient(patient).map_err(DaggerError::Config)?;
@@ -282,11 +330,19 @@ pub fn gather(
             windows: n,
             overrides: 0,
             overrides_skipped: 0,
+            reaction_rows: 0,
         });
     }
     let demo_windows = ds.len();
     let (mut total_overrides, mut total_skipped) = (0, 0);
     for (rec, sha) in &daggers {
+        let pressed = overridden_rows(rec).len();
+        let labels = reaction_labels(&rec.rows, reaction_s);
+        let mut rec = rec.clone();
+        for (row, l) in rec.rows.iter_mut().zip(labels) {
+            row.label = l;
+        }
+        let rec = &rec;
         let all = overridden_rows(rec);
         let ends: Vec<usize> = all.iter().copied().filter(|&k| k + 1 >= window).collect();
         total_overrides += all.len();
@@ -304,6 +360,7 @@ pub fn gather(
             windows: n,
             overrides: all.len(),
             overrides_skipped: all.len() - ends.len(),
+            reaction_rows: all.len() - pressed,
         });
     }
     let override_windows = ds.len() - demo_windows;
@@ -396,7 +453,13 @@ pub fn retrain(cfg: &RetrainConfig) -> Result<RetrainOutcome, DaggerError> {
         None
     };
     let window = init.as_ref().map(|(_, m, _)| m.window).unwrap_or(WINDOW);
-    let g = gather(&cfg.data_dir, &cfg.patient, window, cfg.beta)?;
+    let g = gather(
+        &cfg.data_dir,
+        &cfg.patient,
+        window,
+        cfg.beta,
+        cfg.reaction_s,
+    )?;
     let gather_seconds = t0.elapsed().as_secs_f64();
     let parent = init.as_ref().map(|(_, _, n)| n.clone());
     let t1 = Instant::now();
@@ -411,6 +474,7 @@ pub fn retrain(cfg: &RetrainConfig) -> Result<RetrainOutcome, DaggerError> {
         json!({
             "patient": cfg.patient,
             "beta": cfg.beta,
+            "reaction_s": cfg.reaction_s,
             "loss_weighting": "override windows have sample weight beta in L = sum_j w_j (p_j - y_j)^2 / sum_j w_j (beta times the squared error)",
             "warm_start": cfg.warm_start,
             "parent": parent,
@@ -492,5 +556,58 @@ impl From<RegistryError> for DaggerError {
 impl From<ModelError> for DaggerError {
     fn from(e: ModelError) -> Self {
         DaggerError::Model(Box::new(e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rows at 30 Hz from (assist, source, label) triples.
+    fn rows(spec: &[(u8, u8, u8)]) -> Vec<Row> {
+        spec.iter()
+            .enumerate()
+            .map(|(k, &(assist, source, label))| Row {
+                seq: k as u32,
+                t: k as f64 / 30.0,
+                features: [0.0; 7],
+                pos: [0.0; 3],
+                label,
+                p_assist: 0.5,
+                assist,
+                source,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn reaction_labels_cover_the_reversed_model_decision_just_before_a_press() {
+        let m = Source::Model as u8;
+        let o = Source::Override as u8;
+        // Model off, then on for 12 rows, then the patient's "off" (label 1) for 3 rows, then model.
+        let mut spec = vec![(0, m, 0); 3];
+        spec.extend(vec![(1, m, 0); 12]);
+        spec.extend(vec![(0, o, 1); 3]);
+        spec.extend(vec![(1, m, 0); 2]);
+        let r = rows(&spec);
+        let l = reaction_labels(&r, 0.3);
+        // 0.3 s at 30 Hz: the 9 model-on rows before the press (rows 6..15), not the earlier on rows,
+        // not the model-off rows, not the rows after the run.
+        let want: Vec<u8> = (0..r.len())
+            .map(|k| u8::from((6..18).contains(&k)))
+            .collect();
+        assert_eq!(l, want);
+        // No reaction time: the pressed rows only.
+        assert_eq!(
+            reaction_labels(&r, 0.0),
+            r.iter().map(|x| x.label).collect::<Vec<_>>()
+        );
+        // An "on" press covers preceding model-off rows only; a warm-up row stops the walk.
+        let mut spec = vec![(0, 0, 0); 2];
+        spec.extend(vec![(1, m, 0); 2]);
+        spec.extend(vec![(0, m, 0); 3]);
+        spec.push((1, o, 2));
+        let l = reaction_labels(&rows(&spec), 1.0);
+        assert_eq!(l, vec![0, 0, 0, 0, 2, 2, 2, 2]);
     }
 }

@@ -16,12 +16,31 @@
 //! and those frames are strongly correlated, which makes Welch's p far too small; `e` at the off→on switch
 //! (`e_at_switch_on`, also reported) is dominated by how fast the error rises during the policy's own
 //! reaction time, not by the threshold it learned.
+//!
+//! Decisions about the simulated patient and the training, each with a flag to undo it:
+//! - **The bridge's force** (`--ideal-force` to undo): the simulator applies the haptic bridge's gain
+//!   ramp, 0.88 N clamp and rate limit ([`iart_core::control::ForceShaper`], the same code the bridge
+//!   runs). The ideal ER force pulls with up to 13 N at the start of a return and yanks the hand at
+//!   ~500 mm/s, which no Touch does.
+//! - **The override key while returning** (`--no-override-hold`, `--no-override-anticipate`): once the
+//!   patient has pressed "off" in a return they hold it to the end of the return, and from then on they
+//!   hold it from the first frame of each return ([`OverrideRule`]). A patient who presses only after
+//!   each switch-on leaves the switch-on itself unlabelled, so the model keeps switching on a few frames
+//!   into every return.
+//! - **Reaction time in the retrain**: `iart retrain --reaction-s` is the override delay, so the model's
+//!   decision over the reaction time before each press counts as overridden too.
+//! - **Rotation augmentation** (`--no-augment-rotation`): on, as in the imitation experiment. Without it
+//!   the model fits the demonstration's assisted returns ("on") and the overridden ones ("off") apart
+//!   by details of the error vector, and a return it starts assisting looks like a demonstrated one to
+//!   it, so it stays on: the share of returning time assisted after DAgger was 15–45 % over seeds
+//!   1–3, against 3–17 % with it.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
+use iart_core::control::ForceLimits;
 use iart_core::sim::{therapist_by_name, OverrideRule, Subject, World, WorldConfig};
 use serde::Serialize;
 use serde_json::json;
@@ -110,6 +129,18 @@ pub struct DaggerArgs {
     /// instead of holding it until tracking resumes.
     #[arg(long)]
     pub no_override_hold: bool,
+    /// The patient does not learn to hold the off key from the start of a return: every return waits
+    /// for the model to assist and for the reaction delay.
+    #[arg(long)]
+    pub no_override_anticipate: bool,
+    /// Train without the rotation augmentation (`iart train --augment-rotation`), which is on by
+    /// default as in the imitation experiment.
+    #[arg(long)]
+    pub no_augment_rotation: bool,
+    /// Apply the ideal ER force in the simulator (on and off at once, unbounded) instead of the haptic
+    /// bridge's shaping (100 ms gain ramp, 0.88 N clamp, 20 N/s rate limit).
+    #[arg(long)]
+    pub ideal_force: bool,
     /// LSTM units.
     #[arg(long, default_value_t = 100)]
     pub hidden: usize,
@@ -267,7 +298,12 @@ pub fn e_at_switch_on(rows: &[Row], assist: &[bool]) -> Vec<f64> {
     super::at_switch_on(rows, assist, |k| rows[k].features[3] as f64)
 }
 
-fn world(cfg_seed: u64, subject: u32, curve: &iart_core::Curve) -> anyhow::Result<World> {
+fn world(
+    cfg_seed: u64,
+    subject: u32,
+    curve: &iart_core::Curve,
+    limits: Option<ForceLimits>,
+) -> anyhow::Result<World> {
     let s = Subject::preset(subject)
         .with_context(|| format!("subject {subject} is not a preset (1..=9)"))?;
     let th = therapist_by_name("too-often", true).context("too-often therapist")?;
@@ -277,6 +313,7 @@ fn world(cfg_seed: u64, subject: u32, curve: &iart_core::Curve) -> anyhow::Resul
         th,
         WorldConfig {
             seed: cfg_seed,
+            limits,
             ..WorldConfig::default()
         },
     )?)
@@ -301,6 +338,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
     let curve = sim_cli::load_curve(&cs)?;
     let d = TrainConfig::default();
     let threads = a.threads.unwrap_or(d.threads);
+    let limits = (!a.ideal_force).then(ForceLimits::default);
 
     // 1. Demonstration by the too-often therapist, assisting while returning too.
     let spec = SimSpec {
@@ -313,7 +351,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         seed: a.seed.wrapping_mul(1000),
         rate_hz: 30.0,
     };
-    let demo = sim_cli::simulate_rows(&spec)?;
+    let demo = sim_cli::simulate_rows_with(&spec, limits)?;
     let demo_path = pdir.join("demo-1.csv");
     let mut side = sim_cli::sidecar(&spec, &demo);
     side.patient = PATIENT.into();
@@ -327,6 +365,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         hidden: a.hidden,
         threads,
         seed: a.seed,
+        augment_rotation: !a.no_augment_rotation,
         ..d.clone()
     };
     let t = Instant::now();
@@ -355,6 +394,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         off_mm: a.override_off_mm,
         delay_s: a.override_delay_s,
         hold_returning: !a.no_override_hold,
+        anticipate_returns: !a.no_override_anticipate,
     };
     let (mut overrides, mut overrides_returning) = (0usize, 0usize);
     let mut rounds = Vec::new();
@@ -364,7 +404,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
     for it in 1..=a.iterations.max(1) {
         let session = format!("dagger-{it}");
         let seed = a.seed.wrapping_mul(1000) + 1 + 10 * (it as u64 - 1);
-        let mut w = world(seed, a.subject, &curve)?;
+        let mut w = world(seed, a.subject, &curve, limits)?;
         let run = closed_loop::run(
             current.as_ref(),
             &mut w,
@@ -401,6 +441,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
             models_dir: models.clone(),
             beta: a.beta,
             warm_start: !a.fresh,
+            reaction_s: a.override_delay_s,
             train: TrainConfig {
                 epochs: a.retrain_epochs.unwrap_or(if a.fresh {
                     a.epochs
@@ -410,6 +451,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
                 hidden: a.hidden,
                 threads,
                 seed: a.seed + it as u64,
+                augment_rotation: !a.no_augment_rotation,
                 ..d.clone()
             },
             promote: true,
@@ -439,11 +481,11 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         seed: test_seed,
         ..spec.clone()
     };
-    let th_rows = sim_cli::simulate_rows(&th_spec)?;
+    let th_rows = sim_cli::simulate_rows_with(&th_spec, limits)?;
     let th_assist: Vec<bool> = th_rows.iter().map(|r| r.assist == 1).collect();
     let mut runs = Vec::new();
     for (name, p) in [("model", &p1), ("modified", &p2)] {
-        let mut w = world(test_seed, a.subject, &curve)?;
+        let mut w = world(test_seed, a.subject, &curve, limits)?;
         let r = closed_loop::run(p.as_ref(), &mut w, a.test_seconds, LoopMode::Assist)?;
         let assist: Vec<bool> = r.rows.iter().map(|r| r.assist == 1).collect();
         crate::sim_cli::write_recording(
@@ -507,7 +549,8 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         settings: json!({
             "seed": a.seed, "subject": a.subject, "curve": cs.label(), "demo_seconds": a.demo_seconds,
             "dagger_seconds": a.dagger_seconds, "iterations": a.iterations, "test_seconds": a.test_seconds, "epochs": a.epochs,
-            "hidden": a.hidden, "override_rule": rule, "therapist": "too-often (assisting while returning)",
+            "hidden": a.hidden, "override_rule": rule, "force_limits": limits,
+            "augment_rotation": !a.no_augment_rotation, "therapist": "too-often (assisting while returning)",
         }),
     };
     let mut plots = Vec::new();

@@ -18,6 +18,7 @@ pub mod cli;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use iart_core::control::ForceLimits;
 use iart_core::curves::{self, Curve};
 use iart_core::sim::{
     therapist_by_name, Subject, World, WorldConfig, PRESET_COUNT, THERAPIST_NAMES,
@@ -28,8 +29,7 @@ use crate::recording::{self, Row, Sidecar};
 
 /// Simulator identification written into every sidecar (`extra.simulator`).
 pub const SIMULATOR_VERSION: &str = concat!("iart-core/", env!("CARGO_PKG_VERSION"), " world-v1");
-/// `source` code of a therapist decision.
-pub const SOURCE_THERAPIST: u8 = 2;
+pub use crate::train::data::SOURCE_THERAPIST;
 
 /// Where a reference curve comes from.
 #[derive(Debug, Clone, PartialEq)]
@@ -125,8 +125,17 @@ pub enum SimSpecError {
     World(#[from] iart_core::sim::SimError),
 }
 
-/// Runs the simulation and returns the recording rows (see the module doc for the mapping).
+/// Runs the simulation and returns the recording rows (see the module doc for the mapping), with the
+/// ideal ER force ([`WorldConfig::limits`] `None`).
 pub fn simulate_rows(spec: &SimSpec) -> Result<Vec<Row>, SimSpecError> {
+    simulate_rows_with(spec, None)
+}
+
+/// [`simulate_rows`] with the force shaped by `limits` (the bridge's ramp, clamp and rate limit).
+pub fn simulate_rows_with(
+    spec: &SimSpec,
+    limits: Option<ForceLimits>,
+) -> Result<Vec<Row>, SimSpecError> {
     let subject = Subject::preset(spec.subject).ok_or(SimSpecError::Subject(spec.subject))?;
     let therapist = therapist_by_name(&spec.therapist, spec.assist_returning)
         .ok_or_else(|| SimSpecError::Therapist(spec.therapist.clone()))?;
@@ -136,6 +145,7 @@ pub fn simulate_rows(spec: &SimSpec) -> Result<Vec<Row>, SimSpecError> {
     let cfg = WorldConfig {
         rate_hz: spec.rate_hz,
         seed: spec.seed,
+        limits,
         ..WorldConfig::default()
     };
     let mut world = World::new(spec.curve.clone(), subject, therapist, cfg)?;

@@ -41,7 +41,7 @@ pub const STD_FLOOR: f32 = 1e-3;
 /// Percentile of the finite `rc` values used as `rc_max`.
 pub const RC_PERCENTILE: f64 = 99.0;
 /// `source` code of a therapist decision in a recording.
-pub const SOURCE_THERAPIST: u8 = 2;
+pub const SOURCE_THERAPIST: u8 = iart_protocol::Source::Therapist as u8;
 
 /// Errors building a data set; each names the file and, where it applies, the line and column.
 #[derive(Debug, thiserror::Error)]

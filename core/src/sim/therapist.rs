@@ -495,12 +495,15 @@ pub struct OverrideRule {
     #[serde(default)]
     pub delay_s: f64,
     /// Once the patient has had to press "off" during a return, they hold the key until tracking
-    /// resumes, whatever the model would do (with the force off they cannot feel what it wants), and
-    /// from then on they hold it through every return from its first frame: they end each pass
-    /// themselves, so the return is an event they plan, not one they react to. Without it the key
-    /// is pressed `delay_s` after each assisted return starts and let go the moment the model stops.
+    /// resumes, whatever the model would do (with the force off they cannot feel what it wants).
+    /// Without it the key is let go the moment the model stops by itself.
     #[serde(default)]
     pub hold_returning: bool,
+    /// With `hold_returning`: after the first held return, hold the key from the first frame of every
+    /// later return, before the model acts. The patient has learned that the model assists returns,
+    /// and they end each pass themselves, so a return is an event they plan, not one they react to.
+    #[serde(default)]
+    pub anticipate_returns: bool,
 }
 
 impl Default for OverrideRule {
@@ -510,6 +513,7 @@ impl Default for OverrideRule {
             off_mm: 6.0,
             delay_s: 0.3,
             hold_returning: true,
+            anticipate_returns: true,
         }
     }
 }
@@ -556,7 +560,7 @@ impl OverrideKey {
         let pressed = self.want(state, model_assist, t);
         if pressed == Some(false) && !state.tracking() && self.rule.hold_returning {
             self.held = true;
-            self.anticipate = true;
+            self.anticipate = self.rule.anticipate_returns;
         }
         pressed
     }
@@ -830,9 +834,10 @@ mod tests {
     fn override_key_holds_off_through_the_rest_of_a_return() {
         let rule = OverrideRule {
             delay_s: 0.1,
+            hold_returning: true,
+            anticipate_returns: true,
             ..OverrideRule::default()
         };
-        assert!(rule.hold_returning);
         let mut key = OverrideKey::new(rule);
         let returning = st(20.0, 0.0, false);
         // Not pressed before the model assists, nor during the reaction delay.
@@ -855,5 +860,18 @@ mod tests {
         let mut fresh = OverrideKey::new(rule);
         assert_eq!(fresh.press(&tracking, false, 0.0), None);
         assert_eq!(fresh.press(&returning, false, 0.1), None);
+        // Without anticipation: held through the return once pressed, but every return starts with
+        // the key up and the reaction delay.
+        let mut reactive = OverrideKey::new(OverrideRule {
+            anticipate_returns: false,
+            ..rule
+        });
+        assert_eq!(reactive.press(&returning, true, 0.0), None);
+        assert_eq!(reactive.press(&returning, true, 0.1), Some(false));
+        assert_eq!(reactive.press(&returning, false, 0.2), Some(false));
+        assert_eq!(reactive.press(&tracking, false, 0.3), None);
+        assert_eq!(reactive.press(&returning, false, 0.4), None);
+        assert_eq!(reactive.press(&returning, true, 0.5), None);
+        assert_eq!(reactive.press(&returning, true, 0.6), Some(false));
     }
 }

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::{target_point, ErParams, Phase};
+use crate::control::{target_point, ErParams, ForceLimits, ForceShaper, Phase};
 use crate::curves::Curve;
 use crate::features::{Tracker, TrackerConfig};
 use crate::sim::patient::{Patient, Subject};
@@ -38,6 +38,12 @@ pub struct WorldConfig {
     pub er: ErParams,
     /// Seed of the patient's noise and episodes.
     pub seed: u64,
+    /// The haptic bridge's shaping of the force (gain ramp, clamp, rate limit; [`ForceShaper`]), or
+    /// `None` for the ideal ER force: on and off at once and unbounded (up to ~13 N on a 130 mm
+    /// return where the Touch gives 0.88 N). `None` is the default because the imitation figures and
+    /// the default model were measured with it; the DAgger experiment uses the bridge's limits.
+    #[serde(default)]
+    pub limits: Option<ForceLimits>,
 }
 
 impl Default for WorldConfig {
@@ -47,6 +53,7 @@ impl Default for WorldConfig {
             servo_hz: 1000.0,
             er: ErParams::default(),
             seed: 1,
+            limits: None,
         }
     }
 }
@@ -105,6 +112,10 @@ pub struct World {
     trial: u32,
     /// Whether the force was on during the last frame (to hand over the tracker seat).
     was_assisting: bool,
+    /// Ramp, clamp and rate limit state when [`WorldConfig::limits`] is set.
+    shaper: ForceShaper,
+    /// Largest |F| (N) applied so far.
+    max_force_n: f64,
 }
 
 impl World {
@@ -131,6 +142,21 @@ impl World {
         if ![kp, kd, r].iter().all(|v| v.is_finite() && *v >= 0.0) {
             return Err(SimError::BadGains(format!("kp={kp} kd={kd} r={r}")));
         }
+        if let Some(l) = cfg.limits {
+            let ForceLimits {
+                clamp_n,
+                ramp_s,
+                rate_limit_n_per_s,
+            } = l;
+            if ![clamp_n, ramp_s, rate_limit_n_per_s]
+                .iter()
+                .all(|v| v.is_finite() && *v >= 0.0)
+            {
+                return Err(SimError::BadGains(format!(
+                    "force limits clamp_n={clamp_n} ramp_s={ramp_s} rate_limit_n_per_s={rate_limit_n_per_s}"
+                )));
+            }
+        }
         let task_tracker =
             Tracker::with_config(curve.clone(), TrackerConfig::for_rate(cfg.rate_hz));
         let servo_tracker =
@@ -146,6 +172,8 @@ impl World {
             seq: 0,
             trial: 0,
             was_assisting: false,
+            shaper: ForceShaper::new(),
+            max_force_n: 0.0,
         })
     }
 
@@ -157,6 +185,11 @@ impl World {
     /// The simulated patient.
     pub fn patient(&self) -> &Patient {
         &self.patient
+    }
+
+    /// The largest force magnitude (N) the simulated servo has applied so far.
+    pub fn max_force_n(&self) -> f64 {
+        self.max_force_n
     }
 
     /// The settings.
@@ -210,7 +243,9 @@ impl World {
         for _ in 0..n {
             let hand = self.patient.sample();
             self.sync_trial(hand.trial);
-            let force: V3 = if assist {
+            // With the bridge's limits the force also ramps down after assistance ends.
+            let pulling = assist || (self.cfg.limits.is_some() && self.shaper.gain() > 0.0);
+            let raw: V3 = if pulling {
                 let closest = self.servo_tracker.locate(hand.pos);
                 let target = target_point(
                     self.servo_tracker.curve(),
@@ -223,6 +258,11 @@ impl World {
             } else {
                 [0.0; 3]
             };
+            let force = match &self.cfg.limits {
+                Some(lim) => self.shaper.step(raw, assist, h, lim),
+                None => raw,
+            };
+            self.max_force_n = self.max_force_n.max(crate::vec3::norm(force));
             self.patient.step(h, force);
         }
         self.seq += 1;
