@@ -148,6 +148,8 @@ fn beta_reaches_the_loss_as_a_linear_sample_weight() {
         let mut c = cfg(dir.path(), false, beta, 300);
         c.train.lr = 0.05;
         c.train.batch = 256;
+        c.reaction_s = 0.0; // the pressed rows only, so the window count is exact
+
         let out = dagger::retrain(&c).unwrap();
         assert_eq!((out.demo_windows, out.override_windows), (171, 20));
         let p = model::load_policy(&dir.path().join("models/p1/v1.onnx"), Backend::Tract).unwrap();
