@@ -872,6 +872,6 @@ mod tests {
         assert_eq!(reactive.press(&tracking, false, 0.3), None);
         assert_eq!(reactive.press(&returning, false, 0.4), None);
         assert_eq!(reactive.press(&returning, true, 0.5), None);
-        assert_eq!(reactive.press(&returning, true, 0.6), Some(false));
+        assert_eq!(reactive.press(&returning, true, 0.7), Some(false));
     }
 }
