@@ -54,14 +54,17 @@ mcs -langversion:7.2 -warnaserror+ -target:library -r:"$BUILD/UnityEngineStub.dl
   -out:"$BUILD/Iart.Client.CompileCheck.dll" unity_client/Runtime/*.cs "unity_client/Samples~/BasicTask/"*.cs
 
 # ---- the Rust peers ------------------------------------------------------------------------------------------
-say "cargo build (iart, iart-bridge)"
-cargo build --bin iart -p iart --features ort   # same features as the test step: no second tract/ort build
-cargo build -p iart-bridge --bins
+# `cargo test` builds every binary the integration tests run (target/debug/iart, target/debug/iart-bridge).
+# The same command here is a no-op after scripts/test.sh's test step. `cargo build --bin iart` would not be:
+# without the dev-dependencies, features of shared crates (bit-set, regex, rustix) unify differently, and
+# tract-core, the slowest crate of the build, was compiled a second time (~8 min of CI on 2 cores).
+say "cargo test --no-run (builds iart, iart-bridge as the test step does)"
+cargo test --workspace --features iart/ort --no-run
 TARGET_DIR=${CARGO_TARGET_DIR:-$ROOT/target}
 IART_BIN=$TARGET_DIR/debug/iart
 IART_BRIDGE_BIN=$TARGET_DIR/debug/iart-bridge
-[ -x "$IART_BIN" ] || die "$IART_BIN was not built"
-[ -x "$IART_BRIDGE_BIN" ] || die "$IART_BRIDGE_BIN was not built (cargo build -p iart-bridge)"
+[ -x "$IART_BIN" ] || die "$IART_BIN was not built (cargo test --workspace --features iart/ort --no-run)"
+[ -x "$IART_BRIDGE_BIN" ] || die "$IART_BRIDGE_BIN was not built (cargo test --workspace --features iart/ort --no-run)"
 
 TMP=$(mktemp -d "${TMPDIR:-/tmp}/iart-unity.XXXXXX")
 PIDS=()
