@@ -29,6 +29,8 @@ pub const DEFAULT_RC_H_MM: f64 = 5.0;
 pub const COLLINEAR_TOL: f64 = 1e-9;
 /// Names of the local-state features, in wire order.
 pub const FEATURE_NAMES: [&str; 7] = ["ex", "ey", "ez", "e", "rc", "v", "is_track"];
+/// Index of `is_track` (1 tracking, 0 returning) in the feature vector.
+pub const IS_TRACK: usize = 6;
 /// Seconds of sustained branch mismatch before the tracker re-seats (see [`TrackerConfig::for_rate`]).
 pub const RECOVER_S: f64 = 0.3;
 

@@ -17,7 +17,9 @@
 //!   to, so the first row of each run of overrides also corrects the model's decision over the
 //!   `reaction_s` before it. Those preceding rows are labelled as the override, but only while the model
 //!   itself was deciding (source 1) and deciding what the override reversed (assist on before an "off"
-//!   press, off before an "on" press). Without it the moment the model switches on wrongly is never
+//!   press, off before an "on" press), and only within the same phase (tracking or returning) as the
+//!   press: an "off" pressed as a return begins answers the return, not the assistance the model gave
+//!   while the patient was still tracking. Without it the moment the model switches on wrongly is never
 //!   labelled: the patient's "off" starts a reaction time later, and a model that switches on early in
 //!   every return keeps doing so ([`reaction_labels`]). 0 uses the pressed rows only.
 //! - **β in the loss**: the trainer's loss is `L = Σ_j w_j (p_j − y_j)² / Σ_j w_j` over a batch, and each
@@ -37,6 +39,7 @@ pub mod cli;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use iart_core::features::IS_TRACK;
 use serde::Serialize;
 use serde_json::json;
 use sha2::Digest;
@@ -245,7 +248,13 @@ pub fn reaction_labels(rows: &[Row], reaction_s: f64) -> Vec<u8> {
         for j in (0..k).rev() {
             let r = &rows[j];
             let in_time = rows[k].t - r.t <= reaction_s + 1e-9;
-            if !in_time || r.label != 0 || r.source != Source::Model as u8 || r.assist != reversed {
+            let same_phase = (r.features[IS_TRACK] >= 0.5) == (rows[k].features[IS_TRACK] >= 0.5);
+            if !in_time
+                || !same_phase
+                || r.label != 0
+                || r.source != Source::Model as u8
+                || r.assist != reversed
+            {
                 break;
             }
             labels[j] = l;
@@ -609,5 +618,16 @@ mod tests {
         spec.push((1, o, 2));
         let l = reaction_labels(&rows(&spec), 1.0);
         assert_eq!(l, vec![0, 0, 0, 0, 2, 2, 2, 2]);
+        // An "off" pressed on the first frame of a return does not reach back into the tracking rows.
+        let mut spec = vec![(1, m, 0); 12];
+        spec.extend(vec![(0, o, 1); 3]);
+        let mut r = rows(&spec);
+        for (k, row) in r.iter_mut().enumerate() {
+            row.features[IS_TRACK] = if k < 8 { 1.0 } else { 0.0 };
+        }
+        r[12].label = 1;
+        let l = reaction_labels(&r, 0.3);
+        let want: Vec<u8> = (0..r.len()).map(|k| u8::from(k >= 8)).collect();
+        assert_eq!(l, want);
     }
 }

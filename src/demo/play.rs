@@ -7,6 +7,7 @@
 //! sent at once). HEARTBEATs keep the bridge's watchdog fed when nothing else went out for 100 ms. After
 //! the run it turns assistance off, says BYE and collects the remaining DECISIONs until BYE_ACK.
 
+use iart_core::features::IS_TRACK;
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -242,7 +243,7 @@ pub async fn play(mut spec: PlaySpec<'_>) -> anyhow::Result<Played> {
                     out.assists_sent += 1;
                 }
                 let mut features = d.features;
-                features[6] = if tracking { 1.0 } else { 0.0 };
+                features[IS_TRACK] = if tracking { 1.0 } else { 0.0 };
                 if !is_forwardable(&features) {
                     continue;
                 }

@@ -3,6 +3,7 @@
 //! simulated therapist's shadow labels (accuracy, TPR, TNR via [`crate::eval::metrics`]), mean error with
 //! and without assistance, and STATE→DECISION latency percentiles. Pure: samples in, figures out.
 
+use iart_core::features::IS_TRACK;
 use serde::Serialize;
 
 use crate::eval::metrics::Metrics;
@@ -38,7 +39,7 @@ impl Sample {
 
     /// Whether the client was in the tracking phase.
     pub fn tracking(&self) -> bool {
-        self.features[6] >= 0.5
+        self.features[IS_TRACK] >= 0.5
     }
 }
 

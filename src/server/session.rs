@@ -22,6 +22,7 @@
 //! - `p_assist` is the model's probability whenever the window is full, in every mode (demonstrate and
 //!   overridden dagger samples included); NaN before that.
 
+use iart_core::features::{FEATURE_NAMES, IS_TRACK};
 use iart_protocol::{Decision, ErrorCode, Mode, Source, State};
 
 /// Longest patient id accepted.
@@ -59,8 +60,6 @@ pub struct Rejection {
     pub message: String,
 }
 
-const FEATURE_NAMES: [&str; 7] = ["ex", "ey", "ez", "e", "rc", "v", "is_track"];
-
 /// Checks the values of a STATE (not its `seq`): see the module's decisions for what is allowed.
 pub fn validate_values(s: &State) -> Result<(), String> {
     if !s.t.is_finite() {
@@ -75,7 +74,7 @@ pub fn validate_values(s: &State) -> Result<(), String> {
             ));
         }
     }
-    let is_track = s.features[6];
+    let is_track = s.features[IS_TRACK];
     if is_track != 0.0 && is_track != 1.0 {
         return Err(format!("is_track = {is_track} must be 0 or 1"));
     }
@@ -379,8 +378,8 @@ mod tests {
             Box::new(|s| s.features[4] = f32::NAN),
             Box::new(|s| s.features[4] = f32::NEG_INFINITY),
             Box::new(|s| s.features[5] = f32::NEG_INFINITY),
-            Box::new(|s| s.features[6] = 0.5),
-            Box::new(|s| s.features[6] = f32::NAN),
+            Box::new(|s| s.features[IS_TRACK] = 0.5),
+            Box::new(|s| s.features[IS_TRACK] = f32::NAN),
             Box::new(|s| s.pos[1] = f32::INFINITY),
             Box::new(|s| s.t = f64::NAN),
             Box::new(|s| s.label = 3),
