@@ -299,8 +299,13 @@ fn retrain_cli_retrains_and_reports_bad_input() {
             && out.contains("β = 20"),
         "{out}"
     );
-    std::fs::write(dir.path().join("data/p1/dagger-1.csv"), "seq,t\n1,2\n").unwrap();
     let before = tree(&dir.path().join("models"));
+    for (flag, value) in [("--reaction-s", "-1"), ("--beta", "0")] {
+        let (ok, out) = run(&[&format!("{flag}={value}")]);
+        assert!(!ok && out.contains(flag), "{flag} {value}: {out}");
+        assert_eq!(tree(&dir.path().join("models")), before, "{flag} {value}");
+    }
+    std::fs::write(dir.path().join("data/p1/dagger-1.csv"), "seq,t\n1,2\n").unwrap();
     let (ok, out) = run(&[]);
     assert!(
         !ok && out.contains("dagger-1.csv") && out.contains("header"),
