@@ -372,14 +372,12 @@ impl Servo {
                 self.cfg.kp,
                 self.cfg.kd,
             );
-            if !is_finite(raw) {
-                raw = [0.0; 3];
-            }
         }
 
         self.active =
             cmd.on && !cmd.stale && self.latched.is_none() && self.reference.is_some() && finite;
 
+        // A non-finite ER force (say, from an extreme velocity) counts as zero in `ForceShaper::step`.
         let limits = ForceLimits {
             clamp_n: self.cfg.clamp_n(),
             ramp_s: self.cfg.ramp_s,
