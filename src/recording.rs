@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
+use iart_core::features::IS_TRACK;
 use serde::{Deserialize, Serialize};
 
 /// The CSV header, in the spec's order.
@@ -36,6 +37,11 @@ pub struct Row {
 }
 
 impl Row {
+    /// Whether the patient was tracking (`is_track` ≥ 0.5) rather than returning to the start.
+    pub fn tracking(&self) -> bool {
+        self.features[IS_TRACK] >= 0.5
+    }
+
     /// The action the row's label stands for: `Some(true)` for on, `Some(false)` for off, `None` for none.
     pub fn label_on(&self) -> Option<bool> {
         match self.label {

@@ -39,7 +39,7 @@ pub mod cli;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use iart_core::features::IS_TRACK;
+use iart_protocol::Source;
 use serde::Serialize;
 use serde_json::json;
 use sha2::Digest;
@@ -50,7 +50,6 @@ use crate::recording::{self, Recording, RecordingError, Row, Sidecar};
 use crate::registry::{Entry, Registry, RegistryError};
 use crate::server::models::DEFAULT_MODEL;
 use crate::train::{self, data::check_recording, DataError, Dataset, TrainConfig, TrainError};
-use iart_protocol::Source;
 
 /// Default β (the paper).
 pub const DEFAULT_BETA: f32 = 20.0;
@@ -248,7 +247,7 @@ pub fn reaction_labels(rows: &[Row], reaction_s: f64) -> Vec<u8> {
         for j in (0..k).rev() {
             let r = &rows[j];
             let in_time = rows[k].t - r.t <= reaction_s + 1e-9;
-            let same_phase = (r.features[IS_TRACK] >= 0.5) == (rows[k].features[IS_TRACK] >= 0.5);
+            let same_phase = r.tracking() == rows[k].tracking();
             if !in_time
                 || !same_phase
                 || r.label != 0
@@ -344,14 +343,13 @@ pub fn gather(
     }
     let demo_windows = ds.len();
     let (mut total_overrides, mut total_skipped) = (0, 0);
-    for (rec, sha) in &daggers {
+    for (rec, sha) in &mut daggers {
         let pressed = overridden_rows(rec).len();
         let labels = reaction_labels(&rec.rows, reaction_s);
-        let mut rec = rec.clone();
         for (row, l) in rec.rows.iter_mut().zip(labels) {
             row.label = l;
         }
-        let rec = &rec;
+        let rec = &*rec;
         let all = overridden_rows(rec);
         let ends: Vec<usize> = all.iter().copied().filter(|&k| k + 1 >= window).collect();
         total_overrides += all.len();
@@ -571,6 +569,7 @@ impl From<ModelError> for DaggerError {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use iart_core::features::IS_TRACK;
 
     /// Rows at 30 Hz from (assist, source, label) triples.
     fn rows(spec: &[(u8, u8, u8)]) -> Vec<Row> {

@@ -7,14 +7,13 @@
 //! sent at once). HEARTBEATs keep the bridge's watchdog fed when nothing else went out for 100 ms. After
 //! the run it turns assistance off, says BYE and collects the remaining DECISIONs until BYE_ACK.
 
-use iart_core::features::IS_TRACK;
 use std::collections::VecDeque;
 use std::time::Duration;
 
 use anyhow::{anyhow, bail, Context};
 use futures::{SinkExt, StreamExt};
 use iart_core::curves::Curve;
-use iart_core::features::LocalState;
+use iart_core::features::{LocalState, IS_TRACK};
 use iart_core::sim::therapist::Therapist;
 use iart_protocol::{
     Assist, BridgeHello, BridgeWelcome, ByeAck, Message, Mode, State, Trajectory, Welcome,

@@ -35,7 +35,6 @@
 //!   it, so it stays on: the share of returning time assisted after DAgger was 15–45 % over seeds
 //!   1–3, against 3–17 % with it.
 
-use iart_core::features::IS_TRACK;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -243,7 +242,7 @@ pub fn policy_figures(policy: &str, rows: &[Row], assist: &[bool]) -> PolicyFigu
     let (mut ret, mut ret_on, mut tr, mut tr_on) = (0usize, 0usize, 0usize, 0usize);
     let mut e = Vec::new();
     for (r, &a) in rows.iter().zip(assist) {
-        if r.features[IS_TRACK] < 0.5 {
+        if !r.tracking() {
             ret += 1;
             ret_on += usize::from(a);
         } else {
@@ -285,7 +284,7 @@ pub fn e_episode_mean(rows: &[Row], assist: &[bool]) -> Vec<f64> {
     for (r, &a) in rows.iter().zip(assist) {
         if !a {
             close(&mut sum, &mut n);
-        } else if r.features[IS_TRACK] >= 0.5 {
+        } else if r.tracking() {
             sum += r.features[3] as f64;
             n += 1;
         }
@@ -416,7 +415,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         let n_ret = run
             .rows
             .iter()
-            .filter(|r| r.label != 0 && r.features[IS_TRACK] < 0.5)
+            .filter(|r| r.label != 0 && !r.tracking())
             .count();
         overrides += n;
         overrides_returning += n_ret;

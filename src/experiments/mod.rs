@@ -14,7 +14,6 @@ pub mod dagger;
 pub mod realtime;
 pub mod special;
 
-use iart_core::features::IS_TRACK;
 use std::path::Path;
 
 use anyhow::Context;
@@ -25,7 +24,7 @@ use crate::recording::Row;
 /// `f(k)` at each off→on switch of `assist` while tracking (`k` the first assisted row of the switch).
 pub fn at_switch_on(rows: &[Row], assist: &[bool], f: impl Fn(usize) -> f64) -> Vec<f64> {
     (1..rows.len().min(assist.len()))
-        .filter(|&k| assist[k] && !assist[k - 1] && rows[k].features[IS_TRACK] >= 0.5)
+        .filter(|&k| assist[k] && !assist[k - 1] && rows[k].tracking())
         .map(f)
         .collect()
 }

@@ -21,7 +21,6 @@
 //! - **The paper** gives box plots for this case, not numbers; the table states its qualitative finding
 //!   beside ours.
 
-use iart_core::features::IS_TRACK;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -160,7 +159,7 @@ pub fn v_mean_at_switch_on(rows: &[Row], assist: &[bool], window: usize) -> Vec<
 pub fn speed_figures(policy: &str, rows: &[Row], assist: &[bool], window: usize) -> SpeedFigures {
     let (mut tr, mut tr_on) = (0usize, 0usize);
     for (r, &a) in rows.iter().zip(assist) {
-        if r.features[IS_TRACK] >= 0.5 {
+        if r.tracking() {
             tr += 1;
             tr_on += usize::from(a);
         }
