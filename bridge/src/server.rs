@@ -234,6 +234,9 @@ impl Handler {
         };
         if hello_done {
             self.link.set_connected(false);
+            // Keep the slot until the servo has acted on the disconnect, so that the next client's
+            // first DEVICE_STATE never shows this client's assistance still on.
+            servo_caught_up(&self.link).await;
         }
         let _ = SinkExt::<Message>::close(&mut output).await;
         tracing::info!(peer = %self.peer, %reason, "client disconnected");
@@ -341,6 +344,27 @@ impl Handler {
             }
             _ => unreachable!("filtered above"),
         }
+    }
+}
+
+/// Longest wait for the servo to act on a disconnect (a stopped servo never does).
+const DISCONNECT_ACK: Duration = Duration::from_millis(250);
+
+/// Wait until the servo has run two ticks after a command change, the first of which may have read
+/// the command before it changed, and shows assistance off; give up after [`DISCONNECT_ACK`] or on a
+/// device fault.
+async fn servo_caught_up(link: &Link) {
+    let seen = link.state().tick;
+    let give_up = Instant::now() + DISCONNECT_ACK;
+    loop {
+        let s = link.state();
+        if (s.tick >= seen + 2 && !s.assist_active)
+            || Instant::now() >= give_up
+            || link.fault().is_some()
+        {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(1)).await;
     }
 }
 

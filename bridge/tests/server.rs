@@ -27,12 +27,18 @@ struct Bridge {
 
 impl Bridge {
     async fn start(follow: bool) -> Bridge {
+        Bridge::start_with_period(follow, RunnerConfig::default().period).await
+    }
+
+    /// A bridge whose servo ticks every `period` (a slow servo widens every network/servo race).
+    async fn start_with_period(follow: bool, period: Duration) -> Bridge {
         let mut sim = SimConfig::preset(5, "circle", 11).unwrap();
         sim.follow_trajectory = follow;
         let sim_curve = sim.curve.clone();
         let cfg = RunnerConfig {
             spin: Duration::ZERO,
             realtime: false,
+            period,
             ..RunnerConfig::default()
         };
         let runner = Runner::start(DeviceSpec::Sim(sim), cfg).unwrap();
@@ -61,6 +67,27 @@ impl Bridge {
             TcpStream::connect(self.addr).await.unwrap(),
             IartCodec::new(),
         ))
+    }
+
+    /// A client through its handshake at 200 Hz, retrying while the last one's slot is still held
+    /// (ERROR 7). Nothing but BRIDGE_WELCOME may come before the first DEVICE_STATE.
+    async fn next_client(&self) -> Client {
+        loop {
+            let mut n = self.client().await;
+            n.send(Message::BridgeHello(BridgeHello {
+                version: 1,
+                client: "next".into(),
+                stream_hz: 200,
+            }))
+            .await;
+            match n.next().await {
+                Some(Message::BridgeWelcome(_)) => return n,
+                Some(Message::Error(e)) if e.code == 7 => {
+                    tokio::time::sleep(Duration::from_millis(2)).await
+                }
+                other => panic!("expected BRIDGE_WELCOME or ERROR 7, got {other:?}"),
+            }
+        }
     }
 
     async fn shutdown(mut self) {
@@ -473,22 +500,7 @@ async fn a_dropped_connection_ramps_to_zero_and_the_next_client_starts_with_assi
     drop(c);
     let dropped = Instant::now();
 
-    let mut next = loop {
-        let mut n = bridge.client().await;
-        n.send(Message::BridgeHello(BridgeHello {
-            version: 1,
-            client: "next".into(),
-            stream_hz: 200,
-        }))
-        .await;
-        match n.next_non_state().await {
-            Some(Message::BridgeWelcome(_)) => break n,
-            Some(Message::Error(e)) if e.code == 7 => {
-                tokio::time::sleep(Duration::from_millis(10)).await
-            }
-            other => panic!("{other:?}"),
-        }
-    };
+    let mut next = bridge.next_client().await;
     let zero_at = loop {
         let s = next.state().await;
         assert_eq!(
@@ -509,5 +521,34 @@ async fn a_dropped_connection_ramps_to_zero_and_the_next_client_starts_with_assi
     let s = next.states_for(Duration::from_millis(200), true).await;
     assert!(s.last().unwrap().features[3].is_finite());
     assert!(s.iter().all(|s| s.assist_active == 0));
+    bridge.shutdown().await;
+}
+
+/// The next client's handshake may come before the servo has run a tick since the last client left;
+/// its first DEVICE_STATE must still show assistance off. A 20 ms servo tick makes that window wide.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_next_clients_first_state_shows_assistance_off_even_with_a_slow_servo() {
+    let bridge = Bridge::start_with_period(false, Duration::from_millis(20)).await;
+    for round in 0..3 {
+        let mut c = bridge.next_client().await;
+        c.send(Message::Trajectory(shifted(&bridge.sim_curve)))
+            .await;
+        c.send(assist(true)).await;
+        let on = loop {
+            let s = c.state().await;
+            if s.assist_active == 1 {
+                break s;
+            }
+        };
+        assert_eq!(on.assist_active, 1, "round {round}");
+        drop(c);
+        let mut next = bridge.next_client().await;
+        let first = next.state().await;
+        assert_eq!(
+            first.assist_active, 0,
+            "round {round}: the first state after the handshake shows the last client's assistance"
+        );
+        drop(next);
+    }
     bridge.shutdown().await;
 }
