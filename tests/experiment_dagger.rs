@@ -11,7 +11,7 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
         json: true,
         out: dir.path().join("x"),
         subject: 5,
-        curve: "helix".into(),
+        curve: "line".into(),
         demo_seconds: 20.0,
         dagger_seconds: 12.0,
         test_seconds: 30.0,
@@ -25,6 +25,7 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
         override_delay_s: 0.3,
         no_override_hold: false,
         no_override_anticipate: false,
+        no_override_remember: false,
         no_augment_rotation: false,
         ideal_force: false,
         hidden: 4,
@@ -51,6 +52,19 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
     assert_eq!(
         v["retrain"]["iterations"].as_array().map(Vec::len),
         Some(a.iterations)
+    );
+    // The patient starts the first dagger session fresh, and the second holding the key from the start
+    // of each return exactly when they had to override a return in the first.
+    let its = &v["retrain"]["iterations"];
+    assert_eq!(its[0]["anticipating_from_start"], false);
+    assert!(
+        its[0]["overrides_returning"].as_u64().unwrap() > 0,
+        "the line's 12 s session has returns the model assists: {its}"
+    );
+    assert_eq!(
+        its[1]["anticipating_from_start"].as_bool(),
+        Some(its[0]["overrides_returning"].as_u64().unwrap() > 0),
+        "{its}"
     );
     for f in [
         "data/sim-dagger/demo-1.csv",

@@ -13,7 +13,7 @@
 //!   0 otherwise), and an overridden row has source 3. The key is pressed the rule's `delay_s` after
 //!   the patient starts wanting it ([`OverrideKey`]), so the model's decision stands for that long.
 
-use iart_core::sim::{OverrideKey, OverrideRule, World};
+use iart_core::sim::{OverrideKey, World};
 use iart_core::LocalState;
 
 use crate::model::{ModelError, Policy};
@@ -24,8 +24,9 @@ use crate::recording::Row;
 pub enum LoopMode {
     /// The model decides; the world's therapist labels (shadow key).
     Assist,
-    /// The model decides unless the rule overrides it.
-    Dagger(OverrideRule),
+    /// The model decides unless the patient's key (its rule, and what the patient has learned so far)
+    /// overrides it.
+    Dagger(OverrideKey),
 }
 
 /// A closed-loop run: the recording rows and, per row, whether the world's therapist would assist.
@@ -35,6 +36,8 @@ pub struct LoopRun {
     pub rows: Vec<Row>,
     /// The world's therapist's key per row (the shadow label in every mode).
     pub therapist_on: Vec<bool>,
+    /// The patient's override key as it ended the run (dagger mode).
+    pub key: Option<OverrideKey>,
 }
 
 /// Runs `world` for `seconds` with `policy` deciding (see the module doc).
@@ -51,7 +54,7 @@ pub fn run(
     let mut therapist_on = Vec::with_capacity(n);
     let mut buf: Vec<f32> = Vec::with_capacity(window * 7);
     let mut key = match mode {
-        LoopMode::Dagger(rule) => Some(OverrideKey::new(rule)),
+        LoopMode::Dagger(key) => Some(key),
         LoopMode::Assist => None,
     };
     // Decides for the last row (if any) and returns the assistance for the next interval.
@@ -103,5 +106,9 @@ pub fn run(
         });
     }
     decide(&mut rows)?;
-    Ok(LoopRun { rows, therapist_on })
+    Ok(LoopRun {
+        rows,
+        therapist_on,
+        key,
+    })
 }

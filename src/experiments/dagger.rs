@@ -27,6 +27,10 @@
 //!   hold it from the first frame of each return ([`OverrideRule`]). A patient who presses only after
 //!   each switch-on leaves the switch-on itself unlabelled, so the model keeps switching on a few frames
 //!   into every return.
+//! - **The patient remembers between sessions** (`--no-override-remember`): a patient who learned in
+//!   one dagger session to hold the off key from the start of each return does so from the start of
+//!   the next ([`OverrideKey::next_session`]), instead of waiting for the new model to assist a return
+//!   first.
 //! - **Reaction time in the retrain**: `iart retrain --reaction-s` is the override delay, so the model's
 //!   decision over the reaction time before each press counts as overridden too.
 //! - **Rotation augmentation** (`--no-augment-rotation`): on, as in the imitation experiment. Without it
@@ -41,7 +45,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 use iart_core::control::ForceLimits;
-use iart_core::sim::{therapist_by_name, OverrideRule, Subject, World, WorldConfig};
+use iart_core::sim::{therapist_by_name, OverrideKey, OverrideRule, Subject, World, WorldConfig};
 use serde::Serialize;
 use serde_json::json;
 
@@ -133,6 +137,10 @@ pub struct DaggerArgs {
     /// for the model to assist and for the reaction delay.
     #[arg(long)]
     pub no_override_anticipate: bool,
+    /// The patient forgets between dagger sessions that the model assisted returns: each session's
+    /// key starts waiting for the model again instead of holding "off" from the start of every return.
+    #[arg(long)]
+    pub no_override_remember: bool,
     /// Train without the rotation augmentation (`iart train --augment-rotation`), which is on by
     /// default as in the imitation experiment.
     #[arg(long)]
@@ -401,7 +409,14 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
     let mut current = model::load_policy(&v1_path, Backend::Tract)?;
     let mut rt = None;
     let mut slowest_retrain = 0.0f64;
+    let mut key = OverrideKey::new(rule);
     for it in 1..=a.iterations.max(1) {
+        key = if a.no_override_remember {
+            OverrideKey::new(rule)
+        } else {
+            key.next_session()
+        };
+        let anticipating = key.anticipates();
         let session = format!("dagger-{it}");
         let seed = a.seed.wrapping_mul(1000) + 1 + 10 * (it as u64 - 1);
         let mut w = world(seed, a.subject, &curve, limits)?;
@@ -409,8 +424,9 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
             current.as_ref(),
             &mut w,
             a.dagger_seconds,
-            LoopMode::Dagger(rule),
+            LoopMode::Dagger(key),
         )?;
+        key = run.key.context("a dagger run returns its key")?;
         let n = run.rows.iter().filter(|r| r.label != 0).count();
         let n_ret = run
             .rows
@@ -427,7 +443,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
                 &session,
                 current.id(),
                 run.rows.len(),
-                json!({"override_rule": rule, "subject": a.subject, "curve": cs.label()}),
+                json!({"override_rule": rule, "anticipating_from_start": anticipating, "subject": a.subject, "curve": cs.label()}),
             ),
         )?;
         log(&format!(
@@ -463,6 +479,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         ));
         rounds.push(json!({
             "session": session, "model": current.id(), "rows": run.rows.len(), "overrides": n,
+            "anticipating_from_start": anticipating,
             "overrides_returning": n_ret, "retrained": r.entry.file, "epochs": r.epochs,
             "demo_windows": r.demo_windows, "override_windows": r.override_windows,
             "total_seconds": r.total_seconds, "train_seconds": r.train_seconds,
@@ -549,7 +566,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         settings: json!({
             "seed": a.seed, "subject": a.subject, "curve": cs.label(), "demo_seconds": a.demo_seconds,
             "dagger_seconds": a.dagger_seconds, "iterations": a.iterations, "test_seconds": a.test_seconds, "epochs": a.epochs,
-            "hidden": a.hidden, "override_rule": rule, "force_limits": limits,
+            "hidden": a.hidden, "override_rule": rule, "override_remembered": !a.no_override_remember, "force_limits": limits,
             "augment_rotation": !a.no_augment_rotation, "therapist": "too-often (assisting while returning)",
         }),
     };

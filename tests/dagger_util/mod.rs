@@ -10,7 +10,7 @@ use iart::recording::{Row, Sidecar};
 use iart::registry::Registry;
 use iart::sim_cli::{self, CurveSpec, SimSpec};
 use iart::train::{self, TrainConfig};
-use iart_core::sim::{therapist_by_name, OverrideRule, Subject, World, WorldConfig};
+use iart_core::sim::{therapist_by_name, OverrideKey, OverrideRule, Subject, World, WorldConfig};
 
 /// A tiny, fast trainer setting.
 pub fn tiny(epochs: usize) -> TrainConfig {
@@ -115,7 +115,7 @@ pub fn world(seed: u64) -> World {
 pub fn closed_loop_rows(model_path: &Path, seconds: f64, seed: u64, dagger: bool) -> Vec<Row> {
     let p = model::load_policy(model_path, Backend::Tract).unwrap();
     let mode = if dagger {
-        LoopMode::Dagger(OverrideRule::default())
+        LoopMode::Dagger(OverrideKey::new(OverrideRule::default()))
     } else {
         LoopMode::Assist
     };

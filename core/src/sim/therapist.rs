@@ -546,6 +546,20 @@ impl OverrideKey {
         }
     }
 
+    /// The same patient at the start of their next session: what they learned in this one (to hold
+    /// the off key from the first frame of each return) stays; everything else starts afresh.
+    pub fn next_session(&self) -> OverrideKey {
+        OverrideKey {
+            anticipate: self.anticipate,
+            ..OverrideKey::new(self.rule)
+        }
+    }
+
+    /// Whether the patient holds the off key from the first frame of each return.
+    pub fn anticipates(&self) -> bool {
+        self.anticipate
+    }
+
     /// The override in force at time `t` (s, increasing) given the state and the model's decision:
     /// `Some(decision)` once the rule has wanted that decision for `delay_s`, else `None`.
     pub fn press(&mut self, state: &LocalState, model_assist: bool, t: f64) -> Option<bool> {
@@ -873,5 +887,37 @@ mod tests {
         assert_eq!(reactive.press(&returning, false, 0.4), None);
         assert_eq!(reactive.press(&returning, true, 0.5), None);
         assert_eq!(reactive.press(&returning, true, 0.7), Some(false));
+    }
+
+    #[test]
+    fn the_next_session_keeps_what_the_patient_learned_and_nothing_else() {
+        let rule = OverrideRule {
+            delay_s: 0.1,
+            ..OverrideRule::default()
+        };
+        let (tracking, returning) = (st(9.0, 0.0, true), st(20.0, 0.0, false));
+        // A session that ends in the middle of a held return, with a tracking press pending.
+        let mut key = OverrideKey::new(rule);
+        assert!(!key.anticipates());
+        assert_eq!(key.press(&returning, true, 0.0), None);
+        assert_eq!(key.press(&returning, true, 0.1), Some(false));
+        assert!(key.anticipates());
+        // The next session starts tracking at t = 0, the key up, nothing pending ...
+        let mut next = key.next_session();
+        assert!(next.anticipates());
+        assert_eq!(next.press(&tracking, true, 0.0), None);
+        // ... and its first return is held from its first frame, before the model acts.
+        assert_eq!(next.press(&returning, false, 0.1), Some(false));
+        // A patient who never overrode a return starts the next session without that habit.
+        let fresh = OverrideKey::new(rule).next_session();
+        assert!(!fresh.anticipates());
+        // Without anticipation nothing is learned to carry over.
+        let mut reactive = OverrideKey::new(OverrideRule {
+            anticipate_returns: false,
+            ..rule
+        });
+        assert_eq!(reactive.press(&returning, true, 0.0), None);
+        assert_eq!(reactive.press(&returning, true, 0.1), Some(false));
+        assert!(!reactive.next_session().anticipates());
     }
 }
