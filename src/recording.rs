@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
-use iart_core::features::IS_TRACK;
+use iart_core::features::{is_tracking, IS_TRACK};
 use serde::{Deserialize, Serialize};
 
 /// The CSV header, in the spec's order.
@@ -37,9 +37,9 @@ pub struct Row {
 }
 
 impl Row {
-    /// Whether the patient was tracking (`is_track` ≥ 0.5) rather than returning to the start.
+    /// Whether the patient was tracking rather than returning to the start ([`is_tracking`]).
     pub fn tracking(&self) -> bool {
-        self.features[IS_TRACK] >= 0.5
+        is_tracking(self.features[IS_TRACK].into())
     }
 
     /// The action the row's label stands for: `Some(true)` for on, `Some(false)` for off, `None` for none.

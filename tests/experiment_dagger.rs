@@ -53,19 +53,15 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
         v["retrain"]["iterations"].as_array().map(Vec::len),
         Some(a.iterations)
     );
-    // The patient starts the first dagger session fresh, and the second holding the key from the start
-    // of each return exactly when they had to override a return in the first.
+    // The patient starts the first dagger session fresh; having had to override a return in it, they
+    // start the second holding the key from the start of each return.
     let its = &v["retrain"]["iterations"];
     assert_eq!(its[0]["anticipating_from_start"], false);
     assert!(
         its[0]["overrides_returning"].as_u64().unwrap() > 0,
         "the line's 12 s session has returns the model assists: {its}"
     );
-    assert_eq!(
-        its[1]["anticipating_from_start"].as_bool(),
-        Some(its[0]["overrides_returning"].as_u64().unwrap() > 0),
-        "{its}"
-    );
+    assert_eq!(its[1]["anticipating_from_start"], true, "{its}");
     for f in [
         "data/sim-dagger/demo-1.csv",
         "data/sim-dagger/dagger-1.json",

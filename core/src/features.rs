@@ -31,6 +31,12 @@ pub const COLLINEAR_TOL: f64 = 1e-9;
 pub const FEATURE_NAMES: [&str; 7] = ["ex", "ey", "ez", "e", "rc", "v", "is_track"];
 /// Index of `is_track` (1 tracking, 0 returning) in the feature vector.
 pub const IS_TRACK: usize = 6;
+
+/// Whether an `is_track` value means tracking: `>= 0.5`, so a NaN counts as returning. The one phase
+/// rule for local states, recordings and harness samples alike.
+pub fn is_tracking(is_track: f64) -> bool {
+    is_track >= 0.5
+}
 /// Seconds of sustained branch mismatch before the tracker re-seats (see [`TrackerConfig::for_rate`]).
 pub const RECOVER_S: f64 = 0.3;
 
@@ -95,9 +101,9 @@ impl LocalState {
         [self.ex, self.ey, self.ez]
     }
 
-    /// Whether the patient is tracking (`is_track >= 0.5`).
+    /// Whether the patient is tracking ([`is_tracking`]).
     pub fn tracking(&self) -> bool {
-        self.is_track >= 0.5
+        is_tracking(self.is_track)
     }
 }
 
@@ -419,6 +425,16 @@ mod tests {
     use super::*;
     use crate::curves::build;
     use crate::vec3::{add, scale};
+
+    #[test]
+    fn the_phase_rule_counts_half_and_above_as_tracking_and_nan_as_returning() {
+        assert!(is_tracking(1.0) && is_tracking(0.5));
+        assert!(!is_tracking(0.0) && !is_tracking(0.49) && !is_tracking(f64::NAN));
+        let mut s = LocalState::from_array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0]);
+        assert!(s.tracking());
+        s.is_track = f64::NAN;
+        assert!(!s.tracking());
+    }
 
     fn none() -> &'static [(&'static str, f64)] {
         &[]

@@ -3,7 +3,7 @@
 //! simulated therapist's shadow labels (accuracy, TPR, TNR via [`crate::eval::metrics`]), mean error with
 //! and without assistance, and STATE→DECISION latency percentiles. Pure: samples in, figures out.
 
-use iart_core::features::IS_TRACK;
+use iart_core::features::{is_tracking, IS_TRACK};
 use serde::Serialize;
 
 use crate::eval::metrics::Metrics;
@@ -37,9 +37,9 @@ impl Sample {
         self.features[3] as f64
     }
 
-    /// Whether the client was in the tracking phase.
+    /// Whether the client was in the tracking phase ([`is_tracking`]).
     pub fn tracking(&self) -> bool {
-        self.features[IS_TRACK] >= 0.5
+        is_tracking(self.features[IS_TRACK].into())
     }
 }
 
