@@ -529,6 +529,137 @@ const TABLE: &[Table] = &[
             p("teeth", 4.0, "", 1.0, 40.0, "number of teeth (rounded)"),
         ],
     ),
+    (
+        "stadium",
+        "two straight sides joined by half circles, starting mid-way along the bottom side",
+        true,
+        &[
+            p(
+                "side",
+                70.0,
+                "mm",
+                0.0,
+                150.0,
+                "length of each straight side",
+            ),
+            p(
+                "radius",
+                20.0,
+                "mm",
+                1.0,
+                75.0,
+                "radius of the half circles",
+            ),
+            p(
+                "tilt_deg",
+                0.0,
+                "deg",
+                -90.0,
+                90.0,
+                "tilt of the plane about x",
+            ),
+        ],
+    ),
+    (
+        "rounded_square",
+        "square with rounded corners, starting mid-way along the bottom side",
+        true,
+        &[
+            p("side", 80.0, "mm", 5.0, 150.0, "side length"),
+            p(
+                "radius",
+                10.0,
+                "mm",
+                0.5,
+                75.0,
+                "corner radius (at most half the side)",
+            ),
+            p(
+                "tilt_deg",
+                0.0,
+                "deg",
+                -90.0,
+                90.0,
+                "tilt of the plane about x",
+            ),
+        ],
+    ),
+    (
+        "meander",
+        "parallel straight legs along x joined by tight turns, from the bottom leg up",
+        false,
+        &[
+            p("legs", 4.0, "", 2.0, 12.0, "number of legs (rounded)"),
+            p(
+                "length",
+                80.0,
+                "mm",
+                5.0,
+                250.0,
+                "length of the straight legs",
+            ),
+            p(
+                "pitch",
+                20.0,
+                "mm",
+                1.0,
+                60.0,
+                "distance between neighbouring legs",
+            ),
+            p(
+                "radius",
+                5.0,
+                "mm",
+                0.5,
+                30.0,
+                "corner radius (at most half the pitch: a hairpin)",
+            ),
+        ],
+    ),
+    (
+        "lissajous",
+        "3D Lissajous loop x = width sin(fx t + phase), y = height sin(fy t), crossing itself",
+        true,
+        &[
+            p("width", 50.0, "mm", 5.0, 150.0, "x amplitude"),
+            p("height", 40.0, "mm", 5.0, 150.0, "y amplitude"),
+            p("fx", 3.0, "", 1.0, 8.0, "x frequency (rounded)"),
+            p("fy", 2.0, "", 1.0, 8.0, "y frequency (rounded)"),
+            p("phase_deg", 45.0, "deg", -180.0, 180.0, "x phase"),
+            p(
+                "depth",
+                5.0,
+                "mm",
+                0.0,
+                100.0,
+                "z amplitude (z = depth sin t)",
+            ),
+        ],
+    ),
+    (
+        "rose",
+        "rose (clover) whose petals all pass the centre, lifted along z so the branches pass apart",
+        true,
+        &[
+            p("radius", 40.0, "mm", 5.0, 150.0, "petal length"),
+            p(
+                "petals",
+                3.0,
+                "",
+                3.0,
+                9.0,
+                "number of petals (rounded to an odd number)",
+            ),
+            p(
+                "lift",
+                4.0,
+                "mm",
+                0.0,
+                50.0,
+                "z amplitude (z = lift sin 2 theta)",
+            ),
+        ],
+    ),
 ];
 
 /// Every library curve with its parameters.
@@ -689,6 +820,43 @@ pub fn build<S: AsRef<str>>(name: &str, params: &[(S, f64)]) -> Result<Curve, Cu
                 })
                 .collect()
         }
+        "stadium" => {
+            let (side, r, tilt) = (get("side"), get("radius"), get("tilt_deg").to_radians());
+            rounded_rect(side / 2.0 + r, r, r)
+                .into_iter()
+                .map(|q| tilt_x(q, tilt))
+                .collect()
+        }
+        "rounded_square" => {
+            let (h, tilt) = (get("side") / 2.0, get("tilt_deg").to_radians());
+            rounded_rect(h, h, get("radius").min(h))
+                .into_iter()
+                .map(|q| tilt_x(q, tilt))
+                .collect()
+        }
+        "meander" => {
+            let legs = get("legs").round() as usize;
+            let (len, d) = (get("length"), get("pitch"));
+            meander(legs.max(2), len, d, get("radius").min(d / 2.0))
+        }
+        "lissajous" => {
+            let (a, b, h) = (get("width"), get("height"), get("depth"));
+            let (fx, fy) = (get("fx").round(), get("fy").round());
+            let ph = get("phase_deg").to_radians();
+            dense(0.0, TAU, |t| {
+                [a * (fx * t + ph).sin(), b * (fy * t).sin(), h * t.sin()]
+            })
+        }
+        "rose" => {
+            let (r, lift) = (get("radius"), get("lift"));
+            // An odd k traces k petals over half a turn; every petal passes the centre.
+            let k = get("petals").round();
+            let k = if k % 2.0 == 0.0 { k + 1.0 } else { k };
+            dense(0.0, PI, |th| {
+                let rho = r * (k * th).cos();
+                [rho * th.cos(), rho * th.sin(), lift * (2.0 * th).sin()]
+            })
+        }
         _ => unreachable!("every TABLE entry is built above"),
     };
     let mut pts = pts;
@@ -705,6 +873,64 @@ fn dense(t0: f64, t1: f64, f: impl Fn(f64) -> V3) -> Vec<V3> {
     (0..=DENSE_SEGMENTS)
         .map(|k| f(t0 + (t1 - t0) * k as f64 / DENSE_SEGMENTS as f64))
         .collect()
+}
+
+/// Points per quarter circle of a rounded corner, before resampling.
+const ARC_POINTS: usize = 64;
+
+/// Quarter-circle (or any) arc about `c` of radius `r` in the xy plane from angle `a0` to `a1`
+/// (radians), without its first point.
+fn arc(c: [f64; 2], r: f64, a0: f64, a1: f64) -> impl Iterator<Item = V3> {
+    (1..=ARC_POINTS).map(move |k| {
+        let a = a0 + (a1 - a0) * k as f64 / ARC_POINTS as f64;
+        [c[0] + r * a.cos(), c[1] + r * a.sin(), 0.0]
+    })
+}
+
+/// Closed rectangle `[-hw, hw] x [-hh, hh]` in the xy plane with corners rounded to radius `r`
+/// (`r <= min(hw, hh)`), counter-clockwise from the middle of the bottom side. The straight sides are
+/// their two end points only, so their resampled points are collinear (`rc` = inf there).
+fn rounded_rect(hw: f64, hh: f64, r: f64) -> Vec<V3> {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (xr, yr) = (hw - r, hh - r);
+    let mut pts = vec![[0.0, -hh, 0.0], [xr, -hh, 0.0]];
+    pts.extend(arc([xr, -yr], r, -FRAC_PI_2, 0.0));
+    pts.push([hw, yr, 0.0]);
+    pts.extend(arc([xr, yr], r, 0.0, FRAC_PI_2));
+    pts.push([-xr, hh, 0.0]);
+    pts.extend(arc([-xr, yr], r, FRAC_PI_2, PI));
+    pts.push([-hw, -yr, 0.0]);
+    pts.extend(arc([-xr, -yr], r, PI, 1.5 * PI));
+    pts.push([0.0, -hh, 0.0]);
+    pts
+}
+
+/// `legs` straight legs of length `len` along x, `d` apart in y and centred on the origin, joined at
+/// alternate ends by a quarter circle of radius `r`, a straight piece of `d - 2r` and another quarter
+/// circle (a half circle, a hairpin, when `r = d / 2`). Starts at the left end of the bottom leg.
+fn meander(legs: usize, len: f64, d: f64, r: f64) -> Vec<V3> {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (xl, xr) = (-len / 2.0, len / 2.0);
+    let y0 = -((legs - 1) as f64) * d / 2.0;
+    let mut pts = vec![[xl, y0, 0.0]];
+    for i in 0..legs {
+        let y = y0 + i as f64 * d;
+        let right = i % 2 == 0;
+        pts.push([if right { xr } else { xl }, y, 0.0]);
+        if i + 1 == legs {
+            break;
+        }
+        if right {
+            pts.extend(arc([xr, y + r], r, -FRAC_PI_2, 0.0));
+            pts.push([xr + r, y + d - r, 0.0]);
+            pts.extend(arc([xr, y + d - r], r, 0.0, FRAC_PI_2));
+        } else {
+            pts.extend(arc([xl, y + r], r, -FRAC_PI_2, -PI));
+            pts.push([xl - r, y + d - r, 0.0]);
+            pts.extend(arc([xl, y + d - r], r, PI, FRAC_PI_2));
+        }
+    }
+    pts
 }
 
 fn tilt_x(q: V3, a: f64) -> V3 {
@@ -878,6 +1104,67 @@ mod tests {
             }
         }
         assert!(best > 2.5 && best < 3.5, "closest approach {best}");
+    }
+
+    #[test]
+    fn no_library_curve_takes_a_parameter_twice() {
+        // A curve parameter named like the resampling `spacing` would shadow it.
+        for info in library() {
+            let mut names: Vec<&str> = info.params.iter().map(|p| p.name).collect();
+            names.sort_unstable();
+            let n = names.len();
+            names.dedup();
+            assert_eq!(names.len(), n, "{}", info.name);
+        }
+    }
+
+    #[test]
+    fn rounded_shapes_are_as_long_as_their_straight_runs_and_arcs() {
+        use std::f64::consts::PI;
+        let close = |c: &Curve, expect: f64| (c.length() - expect).abs() < 1e-3 * expect;
+        let c = build(
+            "stadium",
+            &[("side", 70.0), ("radius", 20.0), ("tilt_deg", 30.0)],
+        )
+        .unwrap();
+        assert!(c.is_closed() && close(&c, 2.0 * 70.0 + 2.0 * PI * 20.0));
+        let c = build("rounded_square", &[("side", 80.0), ("radius", 10.0)]).unwrap();
+        assert!(close(&c, 4.0 * 60.0 + 2.0 * PI * 10.0));
+        // The corner radius is at most half the side (then it is a circle).
+        let c = build("rounded_square", &[("side", 40.0), ("radius", 75.0)]).unwrap();
+        assert!(close(&c, PI * 40.0));
+        let (legs, len, d, r) = (4.0, 60.0, 20.0, 5.0);
+        let c = build(
+            "meander",
+            &[("legs", legs), ("length", len), ("pitch", d), ("radius", r)],
+        )
+        .unwrap();
+        assert!(!c.is_closed());
+        assert!(close(
+            &c,
+            legs * len + (legs - 1.0) * (PI * r + d - 2.0 * r)
+        ));
+        assert_eq!(c.start(), [-30.0, -30.0, 0.0]);
+        // A radius over half the pitch makes hairpins.
+        let c = build(
+            "meander",
+            &[("legs", 2.0), ("pitch", 10.0), ("radius", 30.0)],
+        )
+        .unwrap();
+        assert!(close(&c, 2.0 * 80.0 + PI * 5.0));
+    }
+
+    #[test]
+    fn rose_petals_round_to_an_odd_number_and_lissajous_loops_close() {
+        let a = build("rose", &[("petals", 4.0)]).unwrap();
+        let b = build("rose", &[("petals", 5.0)]).unwrap();
+        assert_eq!(a, b);
+        assert!(
+            a.is_closed() && a.length() > build("rose", &[] as &[(&str, f64)]).unwrap().length()
+        );
+        let c = build("lissajous", &[("fx", 3.0), ("fy", 2.0)]).unwrap();
+        assert!(c.is_closed());
+        assert_eq!(c.start(), c.end());
     }
 
     #[test]

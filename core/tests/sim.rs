@@ -191,6 +191,51 @@ fn external_force_moves_the_hand() {
 }
 
 #[test]
+fn an_action_tremor_calms_while_the_hand_rests_in_a_hesitation() {
+    // A patient who hesitates often, with a large fast tremor.
+    let base = Subject {
+        noise_mm: 5.0,
+        noise_tau_s: 0.05,
+        hesitation_rate_hz: 0.5,
+        drift_rate_hz: 0.0,
+        ..Subject::preset(5).unwrap()
+    };
+    let speeds = |share: f64| {
+        let subj = Subject {
+            hesitation_noise_share: share,
+            ..base.clone()
+        };
+        let mut p = Patient::new(subj, curve("circle"), 3);
+        let (mut resting, mut moving) = (Vec::new(), Vec::new());
+        for _ in 0..60_000 {
+            let h = p.step(0.001, [0.0; 3]);
+            if h.is_track {
+                let v = norm(h.vel);
+                if h.hesitating {
+                    &mut resting
+                } else {
+                    &mut moving
+                }
+                .push(v);
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        (mean(&resting), mean(&moving))
+    };
+    let (rest_full, move_full) = speeds(1.0);
+    let (rest_calm, move_calm) = speeds(0.25);
+    assert!(rest_calm < 0.6 * rest_full, "{rest_calm} vs {rest_full}");
+    // The tremor while moving is untouched (the same draws, away from the hesitations).
+    assert!(
+        (move_calm - move_full).abs() < 0.1 * move_full,
+        "{move_calm} vs {move_full}"
+    );
+    // The default leaves the noise alone: a subject serialised before the field existed reads back
+    // with it at 1.
+    assert_eq!(Subject::preset(5).unwrap().hesitation_noise_share, 1.0);
+}
+
+#[test]
 fn presets_differ_in_error_stats() {
     let c = curve("figure8");
     let cfg = WorldConfig {

@@ -34,6 +34,10 @@ fn default_guided_recovery_s() -> f64 {
     0.5
 }
 
+fn default_one() -> f64 {
+    1.0
+}
+
 fn default_slip_s() -> [f64; 2] {
     [0.35, 0.6]
 }
@@ -61,6 +65,10 @@ pub struct Subject {
     pub noise_mm: f64,
     /// Correlation time of the motor noise (s).
     pub noise_tau_s: f64,
+    /// Share of the motor noise left while the patient hesitates (the hand at rest): 1 for noise that
+    /// does not depend on movement, below 1 for an action tremor, which fades when the hand stops.
+    #[serde(default = "default_one")]
+    pub hesitation_noise_share: f64,
     /// Mean rate of drift episodes (drifts and slips) while tracking (1/s).
     pub drift_rate_hz: f64,
     /// Range of the drift amplitude (mm).
@@ -122,6 +130,7 @@ impl Subject {
             lag_s: j(mix(0.1, 0.35)),
             noise_mm: j(mix(0.6, 2.5)),
             noise_tau_s: j(0.25),
+            hesitation_noise_share: 1.0,
             drift_rate_hz: j(mix(1.0 / 5.0, 1.0 / 3.5)),
             drift_mm: [j(mix(10.0, 14.0)), j(mix(16.0, 35.0))],
             drift_s: [j(mix(2.0, 3.0)), j(mix(3.0, 6.0))],
@@ -470,10 +479,16 @@ impl Patient {
                 }
             }
         }
-        // Motor noise: exact Ornstein-Uhlenbeck update, stationary std `noise_mm` per axis.
+        // Motor noise: exact Ornstein-Uhlenbeck update, stationary std `noise_mm` per axis (times
+        // `hesitation_noise_share` while hesitating).
         let tau = self.subject.noise_tau_s.max(1e-3);
         let a = (-h / tau).exp();
-        let b = self.subject.noise_mm * (1.0 - a * a).sqrt();
+        let std = if self.hesitation_until.is_some() {
+            self.subject.noise_mm * self.subject.hesitation_noise_share.max(0.0)
+        } else {
+            self.subject.noise_mm
+        };
+        let b = std * (1.0 - a * a).sqrt();
         for c in 0..3 {
             let z: f64 = StandardNormal.sample(&mut self.noise_rng);
             self.noise[c] = a * self.noise[c] + b * z;

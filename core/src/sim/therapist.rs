@@ -17,7 +17,9 @@ pub trait Therapist: Send {
     fn decide(&mut self, state: &LocalState, t: f64) -> bool;
     /// Forget all history (new session).
     fn reset(&mut self);
-    /// The rule's name, as accepted by [`therapist_by_name`].
+    /// The rule's name: for the rules in [`THERAPIST_NAMES`] as accepted by [`therapist_by_name`];
+    /// other rules (e.g. [`Hysteresis`], the drawn therapists of [`crate::sim::families`]) give their
+    /// own or their family's name.
     fn name(&self) -> &'static str;
 }
 
@@ -445,6 +447,94 @@ impl Therapist for OnStop {
     }
 }
 
+/// Parameters of [`Hysteresis`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HysteresisParams {
+    /// Error (mm) above which the therapist wants to assist.
+    pub on_mm: f64,
+    /// Error (mm) below which the therapist wants to stop (`off_mm < on_mm`).
+    pub off_mm: f64,
+    /// Reaction delay before pressing (s).
+    pub delay_on_s: f64,
+    /// Reaction delay before releasing (s).
+    pub delay_off_s: f64,
+}
+
+impl Default for HysteresisParams {
+    fn default() -> Self {
+        HysteresisParams {
+            on_mm: 8.0,
+            off_mm: 4.0,
+            delay_on_s: 0.25,
+            delay_off_s: 0.3,
+        }
+    }
+}
+
+/// A plain threshold on the error with hysteresis and a human reaction delay: wants to assist once
+/// `e > on_mm`, to stop once `e < off_mm`, and presses `delay_*` seconds after wanting to (a change of
+/// mind before then cancels, [`Reaction`]). No sustain time and no trend check, so unlike [`History`]
+/// it also steps in on an error the patient is already correcting. While returning it assists iff
+/// `assist_returning`.
+#[derive(Debug, Clone)]
+pub struct Hysteresis {
+    /// Thresholds and delays.
+    params: HysteresisParams,
+    /// Assist during the return phase.
+    assist_returning: bool,
+    /// Undelayed decision.
+    intent: bool,
+    /// Key press delay.
+    reaction: Reaction,
+    /// Last `t`, to detect time going backwards.
+    last_t: f64,
+}
+
+impl Hysteresis {
+    /// With the given parameters.
+    pub fn new(params: HysteresisParams, assist_returning: bool) -> Hysteresis {
+        Hysteresis {
+            params,
+            assist_returning,
+            intent: false,
+            reaction: Reaction::new(params.delay_on_s, params.delay_off_s),
+            last_t: f64::NEG_INFINITY,
+        }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &HysteresisParams {
+        &self.params
+    }
+}
+
+impl Therapist for Hysteresis {
+    fn decide(&mut self, state: &LocalState, t: f64) -> bool {
+        if t < self.last_t {
+            self.reset();
+        }
+        self.last_t = t;
+        if !state.tracking() {
+            self.intent = self.assist_returning;
+        } else if state.e > self.params.on_mm {
+            self.intent = true;
+        } else if state.e < self.params.off_mm {
+            self.intent = false;
+        }
+        self.reaction.apply(self.intent, t)
+    }
+
+    fn reset(&mut self) {
+        self.intent = false;
+        self.reaction.reset();
+        self.last_t = f64::NEG_INFINITY;
+    }
+
+    fn name(&self) -> &'static str {
+        "hysteresis"
+    }
+}
+
 /// Baseline without history: assists exactly while `e > threshold_mm` (no delay). Useful as the
 /// "naive" contrast to the history rules.
 #[derive(Debug, Clone)]
@@ -733,6 +823,44 @@ mod tests {
         assert!(run(&mut to, 3.0, e).iter().any(|&a| a));
         let mut h = History::new(HistoryParams::default(), false);
         assert!(run(&mut h, 3.0, e).iter().all(|&a| !a));
+    }
+
+    #[test]
+    fn hysteresis_presses_a_reaction_delay_after_the_threshold_and_holds_between_thresholds() {
+        let p = HysteresisParams::default();
+        let mut h = Hysteresis::new(p, false);
+        // 15 mm from t = 1 s, 6 mm (between off 4 and on 8) from t = 2 s, 2 mm from t = 4 s.
+        let e = |t: f64| match t {
+            t if t < 1.0 => 2.0,
+            t if t < 2.0 => 15.0,
+            t if t < 4.0 => 6.0,
+            _ => 2.0,
+        };
+        let d = run(&mut h, 6.0, e);
+        let first_on = d.iter().position(|&a| a).unwrap() as f64 * DT;
+        assert!(
+            (first_on - (1.0 + p.delay_on_s)).abs() < 0.05,
+            "on at {first_on}"
+        );
+        assert!(
+            d[(3.9 / DT) as usize],
+            "released inside the hysteresis band"
+        );
+        let last_on = d.iter().rposition(|&a| a).unwrap() as f64 * DT;
+        assert!(
+            (last_on - (4.0 + p.delay_off_s)).abs() < 0.05,
+            "off at {last_on}"
+        );
+        // No trend check: a shrinking error is assisted too, unlike the history rule.
+        let mut h = Hysteresis::new(p, false);
+        assert!(run(&mut h, 5.0, |t| (25.0 - 6.0 * t).max(1.0))
+            .iter()
+            .any(|&a| a));
+        // A spike shorter than the reaction delay is cancelled (a change of mind).
+        let mut h = Hysteresis::new(p, false);
+        let blip = |t: f64| if (1.0..1.15).contains(&t) { 15.0 } else { 1.0 };
+        assert!(run(&mut h, 3.0, blip).iter().all(|&a| !a));
+        assert_eq!(h.name(), "hysteresis");
     }
 
     #[test]
