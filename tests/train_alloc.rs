@@ -1,7 +1,8 @@
-//! The training hot path allocates nothing: a counting global allocator shows that one forward +
-//! backward + Adam step on a preallocated workspace makes zero allocations, and that a data-parallel
-//! `fit` makes the same number of allocations for 1 epoch as for 4 (all of them set-up, none per step).
-//! One test per binary, so no other test allocates concurrently.
+//! The training hot path allocates nothing on the kernel chosen for this CPU: a counting global
+//! allocator shows that one forward + backward + Adam step on a preallocated workspace makes zero
+//! allocations, and that a data-parallel `fit` makes the same number of allocations for 1 epoch as for 4
+//! (all of them set-up, none per step). `train_alloc_portable` pins the same for the portable kernel. One
+//! test per binary, so no other test allocates concurrently.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -9,6 +10,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rand::SeedableRng;
 
 use iart::train::fit::{fit, single_threaded_gemm, FitData, FitSettings};
+use iart::train::kernels::kernel;
 use iart::train::lstm::{backward, forward, init_params, Adam, Dims, Workspace};
 use iart::train::{Dataset, Normalizer};
 
@@ -44,11 +46,14 @@ fn training_steps_allocate_nothing() {
     let x = Normalizer::fit(&ds).apply(&ds.windows);
     let mut params = init_params(dims, &mut rand_pcg::Pcg64::seed_from_u64(1));
     let mut ws = Workspace::new(dims, 16);
+    // Every CPU gets a packed kernel (matrixmultiply, which allocates per call, is only the reference).
+    assert_eq!(ws.kernel(), Some(kernel()));
+    eprintln!("kernel: {}", kernel());
     let mut grad = vec![0.0; dims.n_params()];
     let mut adam = Adam::new(dims.n_params(), 1e-3);
     let idx: Vec<usize> = (0..16).collect();
     let (y, w) = (ds.targets[..16].to_vec(), ds.weights[..16].to_vec());
-    // Warm up once (first GEMM initialises matrixmultiply's thread registry).
+    // Warm up once (one-time initialisation such as CPU feature detection is not a per-step cost).
     ws.load(&x, &idx);
     forward(&params, &mut ws, 16);
     backward(&params, &mut ws, 16, &y, &w, 1.0 / 16.0, &mut grad);

@@ -1,30 +1,142 @@
-//! CPU-specific fast paths of the LSTM kernels. The two recurrent products of every time step
-//! (`G_t += H_{t−1}·Rᵀ` forward, `dH_{t−1} = dG_t·R` backward) are small (`B × H × 4H`) and run 2·(T−1)
-//! times per batch with the same `R`; `matrixmultiply` would re-pack `R` on each call, which cost as much as
-//! a third of the multiply. Here `R` is packed once per batch into 16-column panels ([`pack_panels`]) and
-//! an AVX-512 register-blocked microkernel (8 rows × 32 columns, FMA) multiplies against it. The
-//! element-wise gate loops get an AVX-512 clone too (same IEEE operations, no FMA contraction, so results
-//! are bit-identical to the portable build). Without AVX-512 every function falls back to portable code
-//! (`matrixmultiply` for the products). Selection is at run time ([`avx512`]).
+//! CPU-specific fast paths of the LSTM kernels. Every product of a training step — the recurrent ones of
+//! each time step (`G_t += H_{t−1}·Rᵀ` forward, `dH_{t−1} = dG_t·R` backward: small `B × H × 4H` products
+//! run 2·(T−1) times per batch with the same `R`) and the once-per-batch input and weight-gradient ones —
+//! multiplies against an operand packed once per batch into 16-column panels ([`pack_panels`]), so nothing
+//! is re-packed or allocated per call (`matrixmultiply` re-packs, and allocates, on every call). Three
+//! register-blocked microkernels read that layout, chosen at run time by [`kernel`] (`IART_KERNEL`
+//! overrides it): AVX-512 (8 rows × two panels), AVX2+FMA (up to 6 rows × one panel as two 8-lane
+//! vectors) and a portable plain-Rust one that auto-vectorises for the baseline ISA and runs anywhere. All
+//! three sum in the same order ([`KC`]-deep blocks, each summed front to back), so the two FMA kernels
+//! agree bit for bit and the portable one differs only by rounding each product. The element-wise gate
+//! loops of `lstm` get an AVX-512 or AVX2 clone following the chosen kernel (same IEEE operations, no FMA
+//! contraction, so bit-identical to the portable build).
 
-/// Columns per packed panel (one 512-bit vector of f32).
+use std::fmt;
+
+/// Columns per packed panel (one 512-bit vector of f32, two 256-bit ones).
 pub const PANEL: usize = 16;
 
-/// True when the CPU has AVX-512F (checked once; `IART_NO_AVX512=1` forces the portable path, for tests).
-pub fn avx512() -> bool {
+/// A microkernel for [`gemm_packed_with`]; all read the same packed layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Kernel {
+    /// AVX-512F: 8 rows × 32 columns per register block.
+    Avx512,
+    /// AVX2 + FMA: up to 6 rows × 16 columns per register block (12 of the 16 ymm registers).
+    Avx2Fma,
+    /// Plain Rust on fixed-size `[f32; 16]` accumulators; available everywhere.
+    Portable,
+}
+
+impl Kernel {
+    /// Every kernel, fastest first.
+    pub const ALL: [Kernel; 3] = [Kernel::Avx512, Kernel::Avx2Fma, Kernel::Portable];
+
+    /// Whether this CPU can run the kernel (ignores the environment variables [`kernel`] reads).
+    pub fn supported(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            Kernel::Avx512 | Kernel::Avx2Fma => false,
+        }
+    }
+
+    /// The kernels this CPU supports, fastest first; always ends with [`Kernel::Portable`].
+    pub fn available() -> impl Iterator<Item = Kernel> {
+        Kernel::ALL.into_iter().filter(|k| k.supported())
+    }
+
+    /// The `IART_KERNEL` spelling: `avx512`, `avx2` or `portable`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Avx512 => "avx512",
+            Kernel::Avx2Fma => "avx2",
+            Kernel::Portable => "portable",
+        }
+    }
+
+    /// Parses an `IART_KERNEL` value (case-insensitive, surrounding blanks ignored).
+    pub fn from_name(s: &str) -> Option<Kernel> {
+        let s = s.trim();
+        Kernel::ALL
+            .into_iter()
+            .find(|k| k.name().eq_ignore_ascii_case(s))
+    }
+}
+
+impl fmt::Display for Kernel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The kernel [`gemm_packed`] and [`super::lstm::Workspace::new`] use, chosen once per process: the
+/// fastest one the CPU supports, or the one `IART_KERNEL=portable|avx2|avx512` names if the CPU supports
+/// it (otherwise the request is ignored with a warning). `IART_NO_AVX512` (set to anything) rules out
+/// AVX-512, as it always has.
+pub fn kernel() -> Kernel {
     use std::sync::OnceLock;
-    static HAS: OnceLock<bool> = OnceLock::new();
-    *HAS.get_or_init(|| {
-        #[cfg(target_arch = "x86_64")]
-        {
-            std::env::var_os("IART_NO_AVX512").is_none()
-                && std::arch::is_x86_feature_detected!("avx512f")
+    static CHOSEN: OnceLock<Kernel> = OnceLock::new();
+    *CHOSEN.get_or_init(|| {
+        let forced = std::env::var("IART_KERNEL").ok();
+        let no_avx512 = std::env::var_os("IART_NO_AVX512").is_some();
+        let (k, warning) = choose(forced.as_deref(), no_avx512, Kernel::supported);
+        if let Some(w) = warning {
+            tracing::warn!("{w}");
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            false
-        }
+        k
     })
+}
+
+/// [`kernel`]'s rule for a CPU that supports the kernels `has` accepts: the forced kernel if usable, else
+/// the fastest usable one, plus a warning when a request was not honoured.
+fn choose(
+    forced: Option<&str>,
+    no_avx512: bool,
+    has: impl Fn(Kernel) -> bool,
+) -> (Kernel, Option<String>) {
+    let usable =
+        |k: Kernel| k == Kernel::Portable || (has(k) && !(no_avx512 && k == Kernel::Avx512));
+    let best = Kernel::ALL
+        .into_iter()
+        .find(|&k| usable(k))
+        .unwrap_or(Kernel::Portable);
+    let Some(name) = forced.filter(|s| !s.trim().is_empty()) else {
+        return (best, None);
+    };
+    match Kernel::from_name(name) {
+        Some(k) if usable(k) => (k, None),
+        Some(k) => {
+            let why = if has(k) {
+                "IART_NO_AVX512 is set"
+            } else {
+                "this CPU lacks it"
+            };
+            (
+                best,
+                Some(format!(
+                    "IART_KERNEL={name}: the {k} kernel is unavailable ({why}); using {best}"
+                )),
+            )
+        }
+        None => (
+            best,
+            Some(format!(
+                "IART_KERNEL={name} is not one of portable, avx2, avx512; using {best}"
+            )),
+        ),
+    }
+}
+
+/// True when the chosen [`kernel`] is AVX-512.
+pub fn avx512() -> bool {
+    kernel() == Kernel::Avx512
 }
 
 /// Floats [`pack_panels`] needs for a `k × n` matrix.
@@ -43,12 +155,39 @@ pub fn pack_panels(src: &[f32], k: usize, n: usize, rs: usize, cs: usize, out: &
         k == 0 || n == 0 || (k - 1) * rs + (n - 1) * cs < src.len(),
         "pack_panels: source too small"
     );
+    if k == 0 {
+        return;
+    }
     for p in 0..n.div_ceil(PANEL) {
-        for kk in 0..k {
-            let dst = &mut out[(p * k + kk) * PANEL..(p * k + kk + 1) * PANEL];
-            for (l, d) in dst.iter_mut().enumerate() {
-                let nn = p * PANEL + l;
-                *d = if nn < n { src[kk * rs + nn * cs] } else { 0.0 };
+        let (n0, w) = (p * PANEL, (n - p * PANEL).min(PANEL));
+        let panel = &mut out[p * k * PANEL..(p + 1) * k * PANEL];
+        if cs == 1 {
+            // Rows of B are contiguous: one copy per row.
+            for (kk, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
+                let s0 = kk * rs + n0;
+                dst[..w].copy_from_slice(&src[s0..s0 + w]);
+                dst[w..].fill(0.0);
+            }
+        } else if rs == 1 {
+            // Columns of B are contiguous (B is a transposed row-major matrix): read each once.
+            if w < PANEL {
+                panel.fill(0.0);
+            }
+            for l in 0..w {
+                let s0 = (n0 + l) * cs;
+                for (dst, v) in panel.chunks_exact_mut(PANEL).zip(&src[s0..s0 + k]) {
+                    dst[l] = *v;
+                }
+            }
+        } else {
+            for (kk, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
+                for (l, d) in dst.iter_mut().enumerate() {
+                    *d = if l < w {
+                        src[kk * rs + (n0 + l) * cs]
+                    } else {
+                        0.0
+                    };
+                }
             }
         }
     }
@@ -56,6 +195,10 @@ pub fn pack_panels(src: &[f32], k: usize, n: usize, rs: usize, cs: usize, out: &
 
 /// Rows per A block of the microkernel.
 pub const MR: usize = 8;
+
+/// Depth of one k-block of every kernel: each block's products are summed front to back in registers and
+/// then added to C. A 16-column panel of it is 16 KiB, so it stays in L1 across row blocks.
+pub const KC: usize = 256;
 
 /// Floats [`pack_a_panels`] needs for an `m × k` matrix.
 pub fn a_packed_len(m: usize, k: usize) -> usize {
@@ -95,11 +238,8 @@ pub fn pack_a_panels(src: &[f32], m: usize, k: usize, rs: usize, cs: usize, out:
     }
 }
 
-/// `C[m × n] (+)= A[m × k] · B` with `B` packed by [`pack_panels`]; A is read by scalar broadcasts at
-/// `A[r][kk] = a[(r / 8)·abs + (r % 8)·rsa + kk·csa]` — a plain strided matrix is `abs = 8·rsa`, panels
-/// from [`pack_a_panels`] are `rsa = 1, csa = 8, abs = 8·k`. `C` is row-major with row stride `ldc`;
-/// `accumulate` adds to `C`, otherwise overwrites it. AVX-512 only: callers check [`avx512`] first (it
-/// panics otherwise).
+/// `C[m × n] (+)= A[m × k] · B` with `B` packed by [`pack_panels`], on the chosen [`kernel`]; see
+/// [`gemm_packed_with`].
 #[allow(clippy::too_many_arguments)]
 pub fn gemm_packed(
     m: usize,
@@ -114,7 +254,46 @@ pub fn gemm_packed(
     c: &mut [f32],
     ldc: usize,
 ) {
-    assert!(avx512(), "gemm_packed needs AVX-512F");
+    gemm_packed_with(
+        kernel(),
+        m,
+        k,
+        n,
+        a,
+        rsa,
+        csa,
+        abs,
+        packed,
+        accumulate,
+        c,
+        ldc,
+    )
+}
+
+/// `C[m × n] (+)= A[m × k] · B` on `kernel`, with `B` packed by [`pack_panels`]; A is read by scalar
+/// broadcasts at `A[r][kk] = a[(r / 8)·abs + (r % 8)·rsa + kk·csa]` — a plain strided matrix is
+/// `abs = 8·rsa`, panels from [`pack_a_panels`] are `rsa = 1, csa = 8, abs = 8·k`. `C` is row-major with
+/// row stride `ldc`; `accumulate` adds to `C`, otherwise overwrites it. Allocates nothing. Panics if the
+/// CPU does not support `kernel` ([`Kernel::supported`]) or an operand is too small.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_packed_with(
+    kernel: Kernel,
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    rsa: usize,
+    csa: usize,
+    abs: usize,
+    packed: &[f32],
+    accumulate: bool,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    assert!(
+        kernel.supported(),
+        "gemm_packed: this CPU cannot run the {kernel} kernel"
+    );
     if m == 0 || n == 0 {
         return;
     }
@@ -130,23 +309,60 @@ pub fn gemm_packed(
         (m - 1) * ldc + n <= c.len() && ldc >= n,
         "gemm_packed: C out of bounds"
     );
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX-512F is present (asserted); the asserts above bound every A/B read and (masked) C access.
-    unsafe {
-        avx512_impl::gemm(
-            m,
-            k,
-            n,
-            a.as_ptr(),
-            rsa,
-            csa,
-            abs,
-            packed.as_ptr(),
-            accumulate,
-            c.as_mut_ptr(),
-            ldc,
-        )
+    match kernel {
+        Kernel::Portable => portable::gemm(m, k, n, a, rsa, csa, abs, packed, accumulate, c, ldc),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX-512F is present (asserted); the asserts above bound every A/B read and (masked) C
+        // access.
+        Kernel::Avx512 => unsafe {
+            avx512_impl::gemm(
+                m,
+                k,
+                n,
+                a.as_ptr(),
+                rsa,
+                csa,
+                abs,
+                packed.as_ptr(),
+                accumulate,
+                c.as_mut_ptr(),
+                ldc,
+            )
+        },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX2 and FMA are present (asserted); the asserts above bound every A/B read and every C
+        // access (the kernel touches only columns < n of rows < m).
+        Kernel::Avx2Fma => unsafe {
+            avx2_impl::gemm(
+                m,
+                k,
+                n,
+                a.as_ptr(),
+                rsa,
+                csa,
+                abs,
+                packed.as_ptr(),
+                accumulate,
+                c.as_mut_ptr(),
+                ldc,
+            )
+        },
+        #[cfg(not(target_arch = "x86_64"))]
+        Kernel::Avx512 | Kernel::Avx2Fma => unreachable!("only x86_64 supports {kernel}"),
     }
+}
+
+/// Offset of row `r` of A within its k-slice: `(r / 8)·abs + (r % 8)·rsa`.
+fn a_row(r: usize, rsa: usize, abs: usize) -> usize {
+    (r / MR) * abs + (r % MR) * rsa
+}
+
+/// Splits `m > 0` rows into `⌈m / rb⌉` consecutive blocks of nearly equal size (`rb` or one less rows
+/// each, rather than full blocks and a runt), as `(first row, rows)`.
+fn row_blocks(m: usize, rb: usize) -> impl Iterator<Item = (usize, usize)> {
+    let nb = m.div_ceil(rb);
+    let (base, extra) = (m / nb, m % nb);
+    (0..nb).map(move |b| (b * base + b.min(extra), base + usize::from(b < extra)))
 }
 
 /// Largest in-block row offset of an `m`-row A (the last row of the last block, or row 7 of the one
@@ -163,7 +379,7 @@ fn a_max(m: usize, rsa: usize, abs: usize) -> usize {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512_impl {
-    use super::PANEL;
+    use super::{KC, PANEL};
     use std::arch::x86_64::*;
 
     /// `MR` rows × `NP` panels of C, accumulators in registers.
@@ -222,9 +438,6 @@ mod avx512_impl {
             }
         };
     }
-
-    /// Depth of one k-block: a 32-column panel pair of it is 32 KiB, so it stays in L1 across row blocks.
-    const KC: usize = 256;
 
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
@@ -287,6 +500,195 @@ mod avx512_impl {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod avx2_impl {
+    use super::{a_row, row_blocks, KC, PANEL};
+    use std::arch::x86_64::*;
+
+    /// Rows per register block: 6 rows × (2 × 8) columns is 12 accumulators, which with the two B vectors
+    /// and one broadcast fills 15 of the 16 ymm registers, and covers the FMA latency × throughput.
+    const RB: usize = 6;
+
+    macro_rules! dispatch {
+        ($rb:expr, $($args:expr),*) => {
+            match $rb {
+                6 => block::<6>($($args),*),
+                5 => block::<5>($($args),*),
+                4 => block::<4>($($args),*),
+                3 => block::<3>($($args),*),
+                2 => block::<2>($($args),*),
+                1 => block::<1>($($args),*),
+                rb => unreachable!("block of {rb} rows"),
+            }
+        };
+    }
+
+    /// `R` rows (`rows[r]` points at row r of A's k-slice) × one panel (`cols ≤ 16` valid columns) of C.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn block<const R: usize>(
+        k: usize,
+        rows: [*const f32; RB],
+        csa: usize,
+        bp: *const f32,
+        c: *mut f32,
+        ldc: usize,
+        cols: usize,
+        accumulate: bool,
+    ) {
+        let mut acc = [[_mm256_setzero_ps(); 2]; R];
+        for kk in 0..k {
+            let b0 = _mm256_loadu_ps(bp.add(kk * PANEL));
+            let b1 = _mm256_loadu_ps(bp.add(kk * PANEL + 8));
+            for (r, v) in acc.iter_mut().enumerate() {
+                let av = _mm256_broadcast_ss(&*rows[r].add(kk * csa));
+                v[0] = _mm256_fmadd_ps(av, b0, v[0]);
+                v[1] = _mm256_fmadd_ps(av, b1, v[1]);
+            }
+        }
+        for (r, v) in acc.iter().enumerate() {
+            let cp = c.add(r * ldc);
+            if cols == PANEL {
+                let (mut lo, mut hi) = (v[0], v[1]);
+                if accumulate {
+                    lo = _mm256_add_ps(lo, _mm256_loadu_ps(cp));
+                    hi = _mm256_add_ps(hi, _mm256_loadu_ps(cp.add(8)));
+                }
+                _mm256_storeu_ps(cp, lo);
+                _mm256_storeu_ps(cp.add(8), hi);
+            } else {
+                // Partial panel: spill the two vectors and write the valid columns one by one.
+                let mut tmp = [0.0f32; PANEL];
+                _mm256_storeu_ps(tmp.as_mut_ptr(), v[0]);
+                _mm256_storeu_ps(tmp.as_mut_ptr().add(8), v[1]);
+                for (l, t) in tmp.iter().enumerate().take(cols) {
+                    let d = cp.add(l);
+                    *d = if accumulate { *t + *d } else { *t };
+                }
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn gemm(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        abs: usize,
+        packed: *const f32,
+        accumulate: bool,
+        c: *mut f32,
+        ldc: usize,
+    ) {
+        let pstride = k * PANEL;
+        for p in 0..n.div_ceil(PANEL) {
+            let cols = (n - p * PANEL).min(PANEL);
+            let mut k0 = 0;
+            while k0 < k {
+                let kc = (k - k0).min(KC);
+                let acc = accumulate || k0 > 0;
+                let bp = packed.add(p * pstride + k0 * PANEL);
+                for (r0, rb) in row_blocks(m, RB) {
+                    // Rows past the block repeat its last row (never read), so every pointer is in bounds.
+                    let rows: [*const f32; RB] = std::array::from_fn(|r| {
+                        a.add(a_row(r0 + r.min(rb - 1), rsa, abs) + k0 * csa)
+                    });
+                    let cp = c.add(r0 * ldc + p * PANEL);
+                    dispatch!(rb, kc, rows, csa, bp, cp, ldc, cols, acc);
+                }
+                k0 += kc;
+            }
+        }
+    }
+}
+
+/// The portable kernel: the same blocking in plain Rust. Each row's 16 accumulators are a `[f32; 16]`
+/// updated by fixed-length loops, which the compiler turns into whole-register multiplies and adds of the
+/// baseline vector ISA (SSE2 on x86_64, NEON on aarch64).
+mod portable {
+    use super::{a_row, row_blocks, KC, PANEL};
+
+    /// Rows per register block: 2 rows × 16 floats are 8 xmm accumulators, which with B's 4 vectors and
+    /// a broadcast fit the 16 registers of baseline x86_64 (3 rows spill).
+    const RB: usize = 2;
+
+    /// `R` rows (`rows[r]`: offset of row r of A's k-slice in `a`) × one panel (`cols ≤ 16` columns) of C.
+    /// Kept out of line, and written so that the accumulators never need to live in memory (copying B's
+    /// row and A's column into locals first; a whole-row epilogue), or the vectoriser loses them.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(never)]
+    fn block<const R: usize>(
+        a: &[f32],
+        rows: &[usize; RB],
+        csa: usize,
+        bp: &[f32],
+        c: &mut [f32],
+        ldc: usize,
+        cols: usize,
+        accumulate: bool,
+    ) {
+        let mut acc = [[0.0f32; PANEL]; R];
+        for (kk, b) in bp.chunks_exact(PANEL).enumerate() {
+            let b: [f32; PANEL] = b.try_into().expect("a chunk of PANEL floats");
+            let av: [f32; R] = std::array::from_fn(|r| a[rows[r] + kk * csa]);
+            for r in 0..R {
+                for l in 0..PANEL {
+                    acc[r][l] += av[r] * b[l];
+                }
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            let dst = &mut c[r * ldc..r * ldc + cols];
+            let mut out = *row;
+            if accumulate {
+                for (o, d) in out.iter_mut().zip(dst.iter()) {
+                    *o += *d;
+                }
+            }
+            dst.copy_from_slice(&out[..cols]);
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn gemm(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: &[f32],
+        rsa: usize,
+        csa: usize,
+        abs: usize,
+        packed: &[f32],
+        accumulate: bool,
+        c: &mut [f32],
+        ldc: usize,
+    ) {
+        let pstride = k * PANEL;
+        for p in 0..n.div_ceil(PANEL) {
+            let cols = (n - p * PANEL).min(PANEL);
+            for k0 in (0..k).step_by(KC) {
+                let kc = (k - k0).min(KC);
+                let acc = accumulate || k0 > 0;
+                let bp = &packed[p * pstride + k0 * PANEL..p * pstride + (k0 + kc) * PANEL];
+                for (r0, rb) in row_blocks(m, RB) {
+                    let rows: [usize; RB] =
+                        std::array::from_fn(|r| a_row(r0 + r.min(rb - 1), rsa, abs) + k0 * csa);
+                    let cb = &mut c[r0 * ldc + p * PANEL..];
+                    match rb {
+                        2 => block::<2>(a, &rows, csa, bp, cb, ldc, cols, acc),
+                        1 => block::<1>(a, &rows, csa, bp, cb, ldc, cols, acc),
+                        _ => unreachable!("block of {rb} rows"),
+                    }
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -303,97 +705,220 @@ mod tests {
         c
     }
 
+    /// Every kernel this CPU runs; never empty, since the portable one runs everywhere.
+    fn kernels() -> Vec<Kernel> {
+        let ks: Vec<Kernel> = Kernel::available().collect();
+        assert_eq!(ks.last(), Some(&Kernel::Portable), "{ks:?}");
+        eprintln!("kernels under test: {ks:?}");
+        ks
+    }
+
     #[test]
-    fn packed_gemm_matches_naive_product_for_awkward_shapes() {
-        if !avx512() {
-            eprintln!("no AVX-512: packed GEMM not exercised on this CPU");
-            return;
-        }
-        for &(m, k, n) in &[
-            (16, 100, 400),
-            (16, 400, 100),
-            (400, 600, 100),
-            (13, 7, 37),
-            (1, 1, 1),
-            (9, 33, 16),
-            (8, 5, 17),
-        ] {
-            let a: Vec<f32> = (0..m * k)
-                .map(|x| ((x * 37 % 101) as f32 - 50.0) / 50.0)
-                .collect();
-            let b: Vec<f32> = (0..k * n)
-                .map(|x| ((x * 53 % 97) as f32 - 48.0) / 48.0)
-                .collect();
-            let mut packed = vec![f32::NAN; packed_len(k, n)];
-            pack_panels(&b, k, n, n, 1, &mut packed);
-            let want = naive(m, k, n, &a, &b);
-            // C has one extra column of sentinel per row (ldc = n + 1) that must stay untouched.
-            let mut c = vec![7.0f32; m * (n + 1)];
-            gemm_packed(m, k, n, &a, k, 1, 8 * k, &packed, false, &mut c, n + 1);
-            for i in 0..m {
-                for j in 0..n {
-                    assert!(
-                        (c[i * (n + 1) + j] as f64 - want[i * n + j]).abs() < 1e-4,
-                        "({m},{k},{n}) [{i},{j}]"
-                    );
+    fn every_available_kernel_matches_the_naive_product_for_awkward_shapes() {
+        for kernel in kernels() {
+            for &(m, k, n) in &[
+                (16, 100, 400),
+                (16, 400, 100),
+                (32, 100, 400),
+                (32, 400, 100),
+                (400, 600, 100),
+                (400, 960, 7),
+                (13, 7, 37),
+                (1, 1, 1),
+                (9, 33, 16),
+                (8, 5, 17),
+                (7, 3, 8),
+                (6, 4, 16),
+                (5, 257, 33),
+            ] {
+                let a: Vec<f32> = (0..m * k)
+                    .map(|x| ((x * 37 % 101) as f32 - 50.0) / 50.0)
+                    .collect();
+                let b: Vec<f32> = (0..k * n)
+                    .map(|x| ((x * 53 % 97) as f32 - 48.0) / 48.0)
+                    .collect();
+                let mut packed = vec![f32::NAN; packed_len(k, n)];
+                pack_panels(&b, k, n, n, 1, &mut packed);
+                let want = naive(m, k, n, &a, &b);
+                let tol = 1e-6 * k as f64;
+                // C has one extra column of sentinel per row (ldc = n + 1) that must stay untouched.
+                let mut c = vec![7.0f32; m * (n + 1)];
+                let run = |acc: bool, c: &mut [f32]| {
+                    gemm_packed_with(kernel, m, k, n, &a, k, 1, 8 * k, &packed, acc, c, n + 1)
+                };
+                run(false, &mut c);
+                for i in 0..m {
+                    for j in 0..n {
+                        let got = c[i * (n + 1) + j] as f64;
+                        assert!(
+                            (got - want[i * n + j]).abs() < tol,
+                            "{kernel} ({m},{k},{n}) [{i},{j}]: {got} vs {}",
+                            want[i * n + j]
+                        );
+                    }
+                    assert_eq!(c[i * (n + 1) + n], 7.0, "{kernel} wrote past the row");
                 }
-                assert_eq!(c[i * (n + 1) + n], 7.0, "wrote past the row");
+                run(true, &mut c);
+                for i in 0..m {
+                    for j in 0..n {
+                        let got = c[i * (n + 1) + j] as f64;
+                        assert!(
+                            (got - 2.0 * want[i * n + j]).abs() < 2.0 * tol,
+                            "{kernel} ({m},{k},{n}) accumulated [{i},{j}]"
+                        );
+                    }
+                    assert_eq!(c[i * (n + 1) + n], 7.0, "{kernel} wrote past the row");
+                }
             }
-            gemm_packed(m, k, n, &a, k, 1, 8 * k, &packed, true, &mut c, n + 1);
-            assert!((c[0] as f64 - 2.0 * want[0]).abs() < 1e-4);
+        }
+    }
+
+    /// `C (+)= A·B` summed as the kernels do: per output, each [`KC`]-deep block front to back from 0
+    /// (`fused`: `f32::mul_add`, else a rounded product and an add), then added to C.
+    fn blocked_reference(
+        (m, k, n): (usize, usize, usize),
+        a: &[f32],
+        b: &[f32],
+        fused: bool,
+        c: &mut [f32],
+        accumulate: bool,
+    ) {
+        for i in 0..m {
+            for j in 0..n {
+                for k0 in (0..k).step_by(KC) {
+                    let mut acc = 0.0f32;
+                    for kk in k0..(k0 + KC).min(k) {
+                        let (x, y) = (a[i * k + kk], b[kk * n + j]);
+                        acc = if fused {
+                            x.mul_add(y, acc)
+                        } else {
+                            acc + x * y
+                        };
+                    }
+                    let cij = &mut c[i * n + j];
+                    *cij = if accumulate || k0 > 0 {
+                        acc + *cij
+                    } else {
+                        acc
+                    };
+                }
+            }
         }
     }
 
     #[test]
-    fn packed_gemm_reads_a_transposed_through_strides() {
-        if !avx512() {
-            return;
+    fn fma_kernels_sum_exactly_like_a_fused_reference_and_the_portable_one_like_an_unfused_one() {
+        // The fixed summation order makes training reproducible bit for bit across AVX2 and AVX-512 CPUs.
+        let mut checked = 0;
+        for kernel in kernels() {
+            for &(m, k, n) in &[(13, 600, 37), (32, 100, 400), (7, 3, 5)] {
+                let a: Vec<f32> = (0..m * k)
+                    .map(|x| ((x * 37 % 101) as f32 - 50.0) / 47.0)
+                    .collect();
+                let b: Vec<f32> = (0..k * n)
+                    .map(|x| ((x * 53 % 97) as f32 - 48.0) / 43.0)
+                    .collect();
+                let mut packed = vec![0.0; packed_len(k, n)];
+                pack_panels(&b, k, n, n, 1, &mut packed);
+                let fused = kernel != Kernel::Portable;
+                for accumulate in [false, true] {
+                    let start: Vec<f32> = (0..m * n).map(|x| (x % 13) as f32 * 0.37).collect();
+                    let (mut got, mut want) = (start.clone(), start);
+                    gemm_packed_with(
+                        kernel,
+                        m,
+                        k,
+                        n,
+                        &a,
+                        k,
+                        1,
+                        8 * k,
+                        &packed,
+                        accumulate,
+                        &mut got,
+                        n,
+                    );
+                    blocked_reference((m, k, n), &a, &b, fused, &mut want, accumulate);
+                    let same = got
+                        .iter()
+                        .zip(&want)
+                        .all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(same, "{kernel} ({m},{k},{n}) accumulate {accumulate}");
+                    checked += 1;
+                }
+            }
         }
-        // A = Sᵀ with S [k × m] row-major: A[r][kk] = S[kk][r] → rsa = 1, csa = m.
-        let (m, k, n) = (20, 300, 7);
-        let st: Vec<f32> = (0..k * m)
-            .map(|x| ((x * 29 % 89) as f32 - 44.0) / 44.0)
-            .collect();
-        let a: Vec<f32> = (0..m * k).map(|i| st[(i % k) * m + i / k]).collect();
-        let b: Vec<f32> = (0..k * n)
-            .map(|x| ((x * 31 % 83) as f32 - 41.0) / 41.0)
-            .collect();
-        let mut packed = vec![0.0; packed_len(k, n)];
-        pack_panels(&b, k, n, n, 1, &mut packed);
-        let mut c = vec![0.0f32; m * n];
-        gemm_packed(m, k, n, &st, 1, m, 8, &packed, false, &mut c, n);
-        // The same product with A packed into 8-row panels, and with a k-offset slice of those panels.
-        let mut ap = vec![f32::NAN; a_packed_len(m, k)];
-        pack_a_panels(&st, m, k, 1, m, &mut ap);
-        let mut c2 = vec![0.0f32; m * n];
-        gemm_packed(m, k, n, &ap, 1, MR, MR * k, &packed, false, &mut c2, n);
-        assert_eq!(c, c2);
-        let off = 100;
-        let mut tail = vec![0.0; packed_len(k - off, n)];
-        pack_panels(&b[off * n..], k - off, n, n, 1, &mut tail);
-        let mut c3 = vec![0.0f32; m * n];
-        gemm_packed(
-            m,
-            k - off,
-            n,
-            &ap[off * MR..],
-            1,
-            MR,
-            MR * k,
-            &tail,
-            false,
-            &mut c3,
-            n,
-        );
-        let a_tail: Vec<f32> = (0..m)
-            .flat_map(|r| a[r * k + off..(r + 1) * k].to_vec())
-            .collect();
-        for (x, y) in c3.iter().zip(&naive(m, k - off, n, &a_tail, &b[off * n..])) {
-            assert!((*x as f64 - y).abs() < 1e-4, "{x} vs {y}");
+        assert!(checked >= 6);
+    }
+
+    #[test]
+    fn every_available_kernel_reads_a_transposed_through_strides() {
+        for kernel in kernels() {
+            // A = Sᵀ with S [k × m] row-major: A[r][kk] = S[kk][r] → rsa = 1, csa = m.
+            let (m, k, n) = (20, 300, 7);
+            let st: Vec<f32> = (0..k * m)
+                .map(|x| ((x * 29 % 89) as f32 - 44.0) / 44.0)
+                .collect();
+            let a: Vec<f32> = (0..m * k).map(|i| st[(i % k) * m + i / k]).collect();
+            let b: Vec<f32> = (0..k * n)
+                .map(|x| ((x * 31 % 83) as f32 - 41.0) / 41.0)
+                .collect();
+            let mut packed = vec![0.0; packed_len(k, n)];
+            pack_panels(&b, k, n, n, 1, &mut packed);
+            let gemm = |m, k, a: &[f32], rsa, csa, abs, packed: &[f32], c: &mut [f32]| {
+                gemm_packed_with(kernel, m, k, n, a, rsa, csa, abs, packed, false, c, n)
+            };
+            let mut c = vec![0.0f32; m * n];
+            gemm(m, k, &st, 1, m, 8, &packed, &mut c);
+            // The same product with A packed into 8-row panels, and with a k-offset slice of those panels.
+            let mut ap = vec![f32::NAN; a_packed_len(m, k)];
+            pack_a_panels(&st, m, k, 1, m, &mut ap);
+            let mut c2 = vec![0.0f32; m * n];
+            gemm(m, k, &ap, 1, MR, MR * k, &packed, &mut c2);
+            assert_eq!(c, c2, "{kernel}");
+            let off = 100;
+            let mut tail = vec![0.0; packed_len(k - off, n)];
+            pack_panels(&b[off * n..], k - off, n, n, 1, &mut tail);
+            let mut c3 = vec![0.0f32; m * n];
+            gemm(m, k - off, &ap[off * MR..], 1, MR, MR * k, &tail, &mut c3);
+            let a_tail: Vec<f32> = (0..m)
+                .flat_map(|r| a[r * k + off..(r + 1) * k].to_vec())
+                .collect();
+            for (x, y) in c3.iter().zip(&naive(m, k - off, n, &a_tail, &b[off * n..])) {
+                assert!((*x as f64 - y).abs() < 1e-4, "{kernel}: {x} vs {y}");
+            }
+            let want = naive(m, k, n, &a, &b);
+            for (x, y) in c.iter().zip(&want) {
+                assert!((*x as f64 - y).abs() < 1e-4, "{kernel}: {x} vs {y}");
+            }
         }
-        let want = naive(m, k, n, &a, &b);
-        for (x, y) in c.iter().zip(&want) {
-            assert!((*x as f64 - y).abs() < 1e-4, "{x} vs {y}");
+    }
+
+    #[test]
+    fn packing_gives_the_same_panels_for_row_column_and_general_strides() {
+        let (k, n) = (5, 37);
+        let b: Vec<f32> = (0..k * n).map(|x| x as f32 + 1.0).collect();
+        let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+        // B embedded with row stride 4n and column stride 2, the gaps holding -1.
+        let mut spread = vec![-1.0f32; 4 * k * n];
+        for kk in 0..k {
+            for nn in 0..n {
+                spread[kk * 4 * n + nn * 2] = b[kk * n + nn];
+            }
+        }
+        let mut want = vec![f32::NAN; packed_len(k, n)];
+        for p in 0..n.div_ceil(PANEL) {
+            for kk in 0..k {
+                for l in 0..PANEL {
+                    let nn = p * PANEL + l;
+                    want[(p * k + kk) * PANEL + l] = if nn < n { b[kk * n + nn] } else { 0.0 };
+                }
+            }
+        }
+        for (src, rs, cs) in [(&b, n, 1), (&bt, 1, k), (&spread, 4 * n, 2)] {
+            let mut out = vec![f32::NAN; packed_len(k, n)];
+            pack_panels(src, k, n, rs, cs, &mut out);
+            assert_eq!(out, want, "rs {rs}, cs {cs}");
         }
     }
 
@@ -405,5 +930,82 @@ mod tests {
         pack_panels(&s, 2, 3, 1, 2, &mut out);
         assert_eq!(&out[..4], &[1.0, 3.0, 5.0, 0.0]);
         assert_eq!(&out[16..20], &[2.0, 4.0, 6.0, 0.0]);
+    }
+
+    #[test]
+    fn row_blocks_cover_every_row_once_in_near_equal_blocks() {
+        for rb in [3, 6] {
+            for m in 1..50 {
+                let blocks: Vec<_> = row_blocks(m, rb).collect();
+                assert_eq!(blocks.len(), m.div_ceil(rb));
+                let mut next = 0;
+                for &(r0, len) in &blocks {
+                    assert_eq!(r0, next);
+                    assert!(
+                        len >= 1 && len <= rb && len + 1 >= blocks[0].1,
+                        "{m}/{rb}: {blocks:?}"
+                    );
+                    next += len;
+                }
+                assert_eq!(next, m);
+            }
+        }
+    }
+
+    #[test]
+    fn the_fastest_supported_kernel_is_chosen_unless_one_is_forced() {
+        let all = |_: Kernel| true;
+        let avx2_cpu = |k: Kernel| k != Kernel::Avx512;
+        assert_eq!(choose(None, false, all), (Kernel::Avx512, None));
+        assert_eq!(choose(None, false, avx2_cpu), (Kernel::Avx2Fma, None));
+        assert_eq!(choose(Some(""), false, avx2_cpu), (Kernel::Avx2Fma, None));
+        assert_eq!(choose(None, false, |_| false), (Kernel::Portable, None));
+        assert_eq!(
+            choose(Some("portable"), false, all),
+            (Kernel::Portable, None)
+        );
+        assert_eq!(choose(Some(" AVX2 "), false, all), (Kernel::Avx2Fma, None));
+        assert_eq!(choose(Some("avx512"), false, all), (Kernel::Avx512, None));
+    }
+
+    #[test]
+    fn a_forced_kernel_the_cpu_lacks_falls_back_to_the_best_available_with_a_warning() {
+        let avx2_cpu = |k: Kernel| k != Kernel::Avx512;
+        let (k, w) = choose(Some("avx512"), false, avx2_cpu);
+        assert_eq!(k, Kernel::Avx2Fma);
+        assert!(w.unwrap().contains("lacks"));
+        let (k, w) = choose(Some("avx2"), false, |_| false);
+        assert_eq!(k, Kernel::Portable);
+        assert!(w.is_some());
+        let (k, w) = choose(Some("sse9"), false, avx2_cpu);
+        assert_eq!(k, Kernel::Avx2Fma);
+        assert!(w.unwrap().contains("not one of"));
+    }
+
+    #[test]
+    fn iart_no_avx512_rules_out_only_the_avx512_kernel() {
+        let all = |_: Kernel| true;
+        assert_eq!(choose(None, true, all), (Kernel::Avx2Fma, None));
+        let (k, w) = choose(Some("avx512"), true, all);
+        assert_eq!(k, Kernel::Avx2Fma);
+        assert!(w.unwrap().contains("IART_NO_AVX512"));
+        assert_eq!(
+            choose(Some("portable"), true, all),
+            (Kernel::Portable, None)
+        );
+        assert_eq!(
+            choose(None, true, |k| k == Kernel::Avx512),
+            (Kernel::Portable, None)
+        );
+    }
+
+    #[test]
+    fn kernel_names_round_trip_and_the_chosen_kernel_is_supported() {
+        for k in Kernel::ALL {
+            assert_eq!(Kernel::from_name(k.name()), Some(k));
+            assert_eq!(k.to_string(), k.name());
+        }
+        assert!(kernel().supported());
+        assert_eq!(avx512(), kernel() == Kernel::Avx512);
     }
 }

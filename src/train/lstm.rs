@@ -13,9 +13,11 @@
 //! Activations are stored time-major `[T, B, ·]` (row `t·B + j`), so one time step is a contiguous
 //! `[B, ·]` matrix and the GEMMs run on whole batches: `G = X·Wᵀ` once for all T·B rows, then per step
 //! `G_t += H_{t−1}·Rᵀ`; backwards `dH_{t−1} = dG_t·R` per step and `dW = dGᵀ·X`, `dR = dG_{1..}ᵀ·H_{..T−1}`
-//! once per batch. On AVX-512 CPUs every product runs on the packed microkernel of [`kernels`] with
-//! operands packed once per batch into workspace buffers; elsewhere they are `matrixmultiply::sgemm`
-//! (which allocates a packing buffer per call, so only the AVX-512 path is allocation-free).
+//! once per batch. Every product runs on a packed microkernel of [`kernels`] (AVX-512, AVX2+FMA or
+//! portable, whichever [`kernels::kernel`] picks for the CPU) with operands packed once per batch into
+//! workspace buffers, so a step allocates nothing on any CPU. [`Workspace::with_kernel`] with `None`
+//! runs the products on `matrixmultiply::sgemm` instead, the reference the tests compare against (it
+//! allocates a packing buffer per call).
 //!
 //! # Loss
 //! For a batch with targets `y_j`, weights `w_j ≥ 0` and `S = Σ_batch w_j`:
@@ -27,7 +29,7 @@
 use rand::Rng;
 
 use super::fastmath;
-use super::kernels;
+use super::kernels::{self, Kernel};
 
 /// Network dimensions: hidden size H, input size I, sequence length T.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -128,8 +130,8 @@ pub struct Workspace {
     dh: Vec<f32>,
     /// Gradient w.r.t. the current cell state `[B, H]`.
     dc: Vec<f32>,
-    /// Use the AVX-512 packed recurrent GEMMs (else `matrixmultiply`).
-    packed: bool,
+    /// The packed-GEMM kernel for every product, or `None` for `matrixmultiply`.
+    kernel: Option<Kernel>,
     /// `Rᵀ` (`[H, 4H]`) packed for the forward recurrent product.
     r_fwd: Vec<f32>,
     /// `R` (`[4H, H]`) packed for the backward recurrent product.
@@ -143,13 +145,25 @@ pub struct Workspace {
 }
 
 impl Workspace {
-    /// Buffers for batches of at most `cap` windows.
+    /// Buffers for batches of at most `cap` windows, multiplying on the packed kernel
+    /// [`kernels::kernel`] chooses for this CPU.
     pub fn new(dims: Dims, cap: usize) -> Self {
+        Workspace::with_kernel(dims, cap, Some(kernels::kernel()))
+    }
+
+    /// As [`Workspace::new`], but on packed kernel `kernel`, or with `None` on `matrixmultiply` (the
+    /// reference path tests and benches compare the kernels with). Panics if the CPU cannot run `kernel`.
+    pub fn with_kernel(dims: Dims, cap: usize, kernel: Option<Kernel>) -> Self {
         let (h, i, t) = (dims.hidden, dims.input, dims.steps);
         assert!(
             h > 0 && i > 0 && t > 0 && cap > 0,
             "empty dimensions {dims:?}, cap {cap}"
         );
+        if let Some(k) = kernel {
+            assert!(k.supported(), "this CPU cannot run the {k} kernel");
+        }
+        // The packing buffers are only needed by the packed kernels.
+        let packing = |len: usize| vec![0.0; if kernel.is_some() { len } else { 0 }];
         Workspace {
             dims,
             cap,
@@ -162,21 +176,18 @@ impl Workspace {
             dgates: vec![0.0; t * cap * 4 * h],
             dh: vec![0.0; cap * h],
             dc: vec![0.0; cap * h],
-            packed: kernels::avx512(),
-            r_fwd: vec![0.0; kernels::packed_len(h, 4 * h)],
-            r_bwd: vec![0.0; kernels::packed_len(4 * h, h)],
-            w_fwd: vec![0.0; kernels::packed_len(i, 4 * h)],
-            dg_packed: vec![0.0; kernels::a_packed_len(4 * h, t * cap)],
-            rows_packed: vec![0.0; kernels::packed_len(t * cap, h.max(i))],
+            kernel,
+            r_fwd: packing(kernels::packed_len(h, 4 * h)),
+            r_bwd: packing(kernels::packed_len(4 * h, h)),
+            w_fwd: packing(kernels::packed_len(i, 4 * h)),
+            dg_packed: packing(kernels::a_packed_len(4 * h, t * cap)),
+            rows_packed: packing(kernels::packed_len(t * cap, h.max(i))),
         }
     }
 
-    /// As [`Workspace::new`], but never using the CPU-specific recurrent GEMMs (tests compare the paths).
-    pub fn portable(dims: Dims, cap: usize) -> Self {
-        Workspace {
-            packed: false,
-            ..Workspace::new(dims, cap)
-        }
+    /// The packed kernel this workspace multiplies on (`None`: `matrixmultiply`).
+    pub fn kernel(&self) -> Option<Kernel> {
+        self.kernel
     }
 
     /// The dimensions this workspace was made for.
@@ -299,9 +310,10 @@ pub fn forward<'w>(params: &[f32], ws: &'w mut Workspace, batch: usize) -> &'w [
     let b = batch;
     let rows = t_len * b;
     // G = X·Wᵀ for every (t, j) at once.
-    if ws.packed {
+    if let Some(kern) = ws.kernel {
         kernels::pack_panels(p.w, i_len, g4, 1, i_len, &mut ws.w_fwd);
-        kernels::gemm_packed(
+        kernels::gemm_packed_with(
+            kern,
             rows,
             i_len,
             g4,
@@ -331,7 +343,7 @@ pub fn forward<'w>(params: &[f32], ws: &'w mut Workspace, batch: usize) -> &'w [
             1,
         );
     }
-    if ws.packed && t_len > 1 {
+    if ws.kernel.is_some() && t_len > 1 {
         // B[kk][nn] = Rᵀ[kk][nn] = R[nn][kk]
         kernels::pack_panels(p.r, h, g4, 1, h, &mut ws.r_fwd);
     }
@@ -340,8 +352,8 @@ pub fn forward<'w>(params: &[f32], ws: &'w mut Workspace, batch: usize) -> &'w [
         if t > 0 {
             // G_t += H_{t−1}·Rᵀ
             let hp = &ws.hid[(t - 1) * b * h..t * b * h];
-            if ws.packed {
-                kernels::gemm_packed(b, h, g4, hp, h, 1, 8 * h, &ws.r_fwd, true, gt, g4);
+            if let Some(kern) = ws.kernel {
+                kernels::gemm_packed_with(kern, b, h, g4, hp, h, 1, 8 * h, &ws.r_fwd, true, gt, g4);
             } else {
                 gemm(b, h, g4, hp, h, 1, p.r, 1, h, 1.0, gt, g4, 1);
             }
@@ -418,7 +430,7 @@ pub fn backward(
     }
     ws.dc[..b * h].fill(0.0);
 
-    if ws.packed && t_len > 1 {
+    if ws.kernel.is_some() && t_len > 1 {
         // B[kk][nn] = R[kk][nn]
         kernels::pack_panels(p.r, g4, h, h, 1, &mut ws.r_bwd);
     }
@@ -439,8 +451,9 @@ pub fn backward(
         if t > 0 {
             // dH_{t−1} = dG_t·R (the only path into h_{t−1} besides the head, which only sees h_T).
             let dgt = &ws.dgates[t * b * g4..(t + 1) * b * g4];
-            if ws.packed {
-                kernels::gemm_packed(
+            if let Some(kern) = ws.kernel {
+                kernels::gemm_packed_with(
+                    kern,
                     b,
                     g4,
                     h,
@@ -477,12 +490,25 @@ pub fn backward(
     // dW = dGᵀ·X : [4H, T·B]·[T·B, I] and dR below both have a long k = T·B with A = dGᵀ. dG is packed
     // once into 8-row panels (contiguous 8-float copies, since dG is row-major [T·B, 4H]) so the kernel's
     // broadcasts read sequentially; dR uses the same panels from k = B on.
-    if ws.packed {
+    if let Some(kern) = ws.kernel {
         kernels::pack_a_panels(&ws.dgates, g4, rows, 1, g4, &mut ws.dg_packed);
         kernels::pack_panels(&ws.x, rows, i_len, i_len, 1, &mut ws.rows_packed);
         let (dg, xp) = (&ws.dg_packed, &ws.rows_packed);
         let gw = &mut grad[off_w..off_r];
-        kernels::gemm_packed(g4, rows, i_len, dg, 1, 8, 8 * rows, xp, false, gw, i_len);
+        kernels::gemm_packed_with(
+            kern,
+            g4,
+            rows,
+            i_len,
+            dg,
+            1,
+            8,
+            8 * rows,
+            xp,
+            false,
+            gw,
+            i_len,
+        );
     } else {
         let (dg, x) = (&ws.dgates, &ws.x);
         gemm(
@@ -506,10 +532,11 @@ pub fn backward(
         let k_rows = (t_len - 1) * b;
         let h_head = &ws.hid[..k_rows * h];
         let gr = &mut grad[off_r..off_b];
-        if ws.packed {
+        if let Some(kern) = ws.kernel {
             kernels::pack_panels(h_head, k_rows, h, h, 1, &mut ws.rows_packed);
             let dg = &ws.dg_packed[b * kernels::MR..];
-            kernels::gemm_packed(
+            kernels::gemm_packed_with(
+                kern,
                 g4,
                 k_rows,
                 h,
@@ -540,8 +567,9 @@ pub fn backward(
     loss
 }
 
-/// Defines `$name` calling `$imp` through an AVX-512 clone when the CPU has it (same operations, wider
-/// vectors; results are bit-identical because nothing is fused).
+/// Defines `$name` calling `$imp` through an AVX-512 or AVX2 clone when the chosen kernel is that one
+/// (same operations, wider vectors; results are bit-identical because nothing is fused: the AVX2 clone
+/// does not enable FMA, and Rust never contracts a multiply and an add on its own).
 macro_rules! multiversion {
     ($(#[$doc:meta])* fn $name:ident => $imp:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
         $(#[$doc])*
@@ -551,12 +579,20 @@ macro_rules! multiversion {
             {
                 #[target_feature(enable = "avx512f")]
                 #[allow(clippy::too_many_arguments)]
-                unsafe fn fast($($arg: $ty),*) {
+                unsafe fn fast512($($arg: $ty),*) {
                     $imp($($arg),*)
                 }
-                if kernels::avx512() {
-                    // SAFETY: the CPU has AVX-512F (checked at run time).
-                    return unsafe { fast($($arg),*) };
+                #[target_feature(enable = "avx2")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn fast256($($arg: $ty),*) {
+                    $imp($($arg),*)
+                }
+                match kernels::kernel() {
+                    // SAFETY: the AVX-512 kernel is only chosen when the CPU has AVX-512F.
+                    Kernel::Avx512 => return unsafe { fast512($($arg),*) },
+                    // SAFETY: the AVX2+FMA kernel is only chosen when the CPU has AVX2 (and FMA).
+                    Kernel::Avx2Fma => return unsafe { fast256($($arg),*) },
+                    Kernel::Portable => {}
                 }
             }
             $imp($($arg),*)
@@ -853,18 +889,24 @@ mod tests {
             input: 7,
             steps: 5,
         };
+        let mut c = case_of(seed, d, 6);
+        c.w = vec![1.0, 2.0, 0.5, 1.0, 20.0, 1.0];
+        c
+    }
+
+    /// `n` random windows for a network of `d` with perturbed Keras-initialised parameters.
+    fn case_of(seed: u64, d: Dims, n: usize) -> Case {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
         let mut params = init_params(d, &mut rng);
         // Make every parameter matter and non-symmetric (biases and b_out are 0 after init).
         for x in params.iter_mut() {
             *x += rng.random_range(-0.3f32..0.3);
         }
-        let n = 6;
         let windows: Vec<f32> = (0..n * d.steps * d.input)
             .map(|_| rng.random_range(-1.5f32..1.5))
             .collect();
         let y: Vec<f32> = (0..n).map(|k| (k % 2) as f32).collect();
-        let w = vec![1.0, 2.0, 0.5, 1.0, 20.0, 1.0];
+        let w: Vec<f32> = (0..n).map(|_| rng.random_range(0.2f32..3.0)).collect();
         Case {
             d,
             params,
@@ -875,7 +917,9 @@ mod tests {
     }
 
     fn analytic(c: &Case) -> (Vec<f32>, f64, Vec<f32>) {
-        analytic_on(c, Workspace::new(c.d, c.y.len()))
+        let ws = Workspace::new(c.d, c.y.len());
+        assert_eq!(ws.kernel(), Some(kernels::kernel()));
+        analytic_on(c, ws)
     }
 
     fn analytic_on(c: &Case, mut ws: Workspace) -> (Vec<f32>, f64, Vec<f32>) {
@@ -954,29 +998,124 @@ mod tests {
         }
     }
 
-    #[test]
-    fn portable_and_cpu_specific_paths_agree() {
-        let c = case(5);
-        let (g_fast, l_fast, p_fast) = analytic(&c);
-        let (g_port, l_port, p_port) = analytic_on(&c, Workspace::portable(c.d, c.y.len()));
-        assert!(check(&c, &g_port).is_ok(), "portable gradient");
-        assert!((l_fast - l_port).abs() < 1e-7);
-        for (a, b) in p_fast.iter().zip(&p_port).chain(g_fast.iter().zip(&g_port)) {
-            assert!((a - b).abs() <= 1e-6 * (1.0 + b.abs()), "{a} vs {b}");
+    /// Every packed kernel this CPU runs; the portable one always, so the comparisons below never pass
+    /// by skipping.
+    fn kernels_under_test() -> Vec<Kernel> {
+        let ks: Vec<Kernel> = Kernel::available().collect();
+        assert!(ks.contains(&Kernel::Portable), "{ks:?}");
+        eprintln!("kernels under test: {ks:?}");
+        ks
+    }
+
+    /// Parameters after one Adam step (lr 1e-3) from `c.params` along `grad`.
+    fn adam_step(c: &Case, grad: &[f32]) -> Vec<f32> {
+        let mut p = c.params.clone();
+        Adam::new(p.len(), 1e-3).step(&mut p, grad);
+        p
+    }
+
+    /// Runs `c` on every available kernel and on the `matrixmultiply` reference; checks each loss against
+    /// the f64 naive-product reference and each kernel's outputs, loss, gradient and Adam-updated
+    /// parameters against the reference path within `tol` relative to the largest gradient entry.
+    /// Returns the reference gradient and the kernels' ones.
+    fn compare_kernels(c: &Case, tol: f32) -> (Vec<f32>, Vec<(Kernel, Vec<f32>)>) {
+        let n = c.y.len();
+        let p64: Vec<f64> = c.params.iter().map(|&x| x as f64).collect();
+        let want_loss = loss_f64(c.d, &p64, &c.windows, &c.y, &c.w);
+        let (g_ref, l_ref, p_ref) = analytic_on(c, Workspace::with_kernel(c.d, n, None));
+        assert!(
+            (l_ref - want_loss).abs() < 1e-5 * want_loss,
+            "matrixmultiply loss {l_ref} vs f64 {want_loss}"
+        );
+        let scale = g_ref.iter().fold(0.0f32, |m, g| m.max(g.abs()));
+        let after_ref = adam_step(c, &g_ref);
+        let mut out = Vec::new();
+        for k in kernels_under_test() {
+            let ws = Workspace::with_kernel(c.d, n, Some(k));
+            assert_eq!(ws.kernel(), Some(k));
+            let (g, l, p) = analytic_on(c, ws);
+            assert!(
+                (l - want_loss).abs() < 1e-5 * want_loss,
+                "{k} loss {l} vs f64 {want_loss}"
+            );
+            assert!((l - l_ref).abs() < 1e-6 * l_ref, "{k} loss {l} vs {l_ref}");
+            for (a, b) in p.iter().zip(&p_ref) {
+                assert!((a - b).abs() <= 1e-6, "{k} output {a} vs {b}");
+            }
+            for (j, (a, b)) in g.iter().zip(&g_ref).enumerate() {
+                assert!(
+                    (a - b).abs() <= tol * scale,
+                    "{k} gradient [{j}] {a} vs {b} (scale {scale})"
+                );
+            }
+            for (a, b) in adam_step(c, &g).iter().zip(&after_ref) {
+                assert!(
+                    (a - b).abs() <= 1e-6 * (1.0 + b.abs()),
+                    "{k} after Adam {a} vs {b}"
+                );
+            }
+            out.push((k, g));
         }
-        // The element-wise clones are bit-identical to the portable loops.
-        let h = 5;
-        let mut g1: Vec<f32> = (0..3 * 4 * h)
-            .map(|k| (k as f32 * 0.37).sin() * 4.0)
-            .collect();
-        let mut g2 = g1.clone();
-        let bias: Vec<f32> = (0..4 * h).map(|k| k as f32 * 0.01).collect();
-        let cp: Vec<f32> = (0..3 * h).map(|k| (k as f32).cos()).collect();
-        let (mut c1, mut t1, mut h1) = (vec![0.0; 3 * h], vec![0.0; 3 * h], vec![0.0; 3 * h]);
-        let (mut c2, mut t2, mut h2) = (c1.clone(), t1.clone(), h1.clone());
-        cell_forward(&mut g1, &bias, Some(&cp), &mut c1, &mut t1, &mut h1, h);
-        cell_forward_impl(&mut g2, &bias, Some(&cp), &mut c2, &mut t2, &mut h2, h);
-        assert_eq!((g1, c1, t1, h1), (g2, c2, t2, h2));
+        (g_ref, out)
+    }
+
+    #[test]
+    fn every_available_kernel_agrees_with_matrixmultiply_and_finite_differences() {
+        let c = case(5);
+        let (g_ref, per_kernel) = compare_kernels(&c, 1e-6);
+        check(&c, &g_ref).expect("matrixmultiply gradient");
+        for (k, g) in per_kernel {
+            if let Err(e) = check(&c, &g) {
+                panic!("{k} gradient: {e}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_available_kernel_agrees_with_matrixmultiply_on_multi_panel_multi_block_shapes() {
+        // 4H = 148 is 9 full panels and a partial one, H = 37 two full and a partial; B = 19 rows split
+        // into several register blocks; T·B = 285 rows take the weight-gradient products past one
+        // 256-deep k-block.
+        let d = Dims {
+            hidden: 37,
+            input: 7,
+            steps: 15,
+        };
+        let c = case_of(9, d, 19);
+        compare_kernels(&c, 1e-5);
+    }
+
+    #[test]
+    fn the_elementwise_gate_clones_are_bit_identical_to_the_portable_loops() {
+        // Whichever clone the chosen kernel selects (AVX-512, AVX2 or none) must match the plain loops
+        // bit for bit; h = 37 gives full vectors and a remainder.
+        let (h, rows) = (37, 3);
+        let wave = |n: usize, f: f32, s: f32| -> Vec<f32> {
+            (0..n).map(|k| (k as f32 * f).sin() * s).collect()
+        };
+        let bias = wave(4 * h, 0.11, 0.5);
+        let cp = wave(rows * h, 0.7, 1.5);
+        for c_prev in [Some(&cp[..]), None] {
+            let mut g1 = wave(rows * 4 * h, 0.37, 4.0);
+            let mut g2 = g1.clone();
+            let (mut c1, mut t1, mut h1) = (
+                vec![0.0; rows * h],
+                vec![0.0; rows * h],
+                vec![0.0; rows * h],
+            );
+            let (mut c2, mut t2, mut h2) = (c1.clone(), t1.clone(), h1.clone());
+            cell_forward(&mut g1, &bias, c_prev, &mut c1, &mut t1, &mut h1, h);
+            cell_forward_impl(&mut g2, &bias, c_prev, &mut c2, &mut t2, &mut h2, h);
+            assert_eq!((&g1, &c1, &t1, &h1), (&g2, &c2, &t2, &h2), "forward");
+
+            let dh = wave(rows * h, 0.29, 0.8);
+            let mut dc1 = wave(rows * h, 0.53, 0.6);
+            let mut dc2 = dc1.clone();
+            let (mut dg1, mut dg2) = (vec![0.0; rows * 4 * h], vec![0.0; rows * 4 * h]);
+            cell_backward(&g1, &t1, c_prev, &dh, &mut dc1, &mut dg1, h);
+            cell_backward_impl(&g1, &t1, c_prev, &dh, &mut dc2, &mut dg2, h);
+            assert_eq!((dc1, dg1), (dc2, dg2), "backward");
+        }
     }
 
     #[test]
