@@ -44,10 +44,16 @@ fn baselines_are_fitted_on_the_training_recordings() {
     ]);
     for k in KEYS {
         assert!(v.get(k).is_some(), "model {k}");
-        for b in ["threshold", "logistic"] {
+        for b in ["threshold", "logistic", "window_logistic", "never"] {
             assert!(v["baselines"][b].get(k).is_some(), "{b} {k} missing in {v}");
         }
     }
+    let never = &v["baselines"]["never"]["confusion"];
+    assert_eq!(
+        (never["tp"].as_u64(), never["fp"].as_u64()),
+        (Some(0), Some(0))
+    );
+    assert_eq!(v["baselines"]["window_logistic"]["params"]["lags"], 30u64);
     let th = &v["baselines"]["threshold"];
     assert_eq!(th["fitted_on"], "train");
     assert_eq!(th["params"]["theta_mm"].as_f64(), Some(10.5));

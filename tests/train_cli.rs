@@ -212,3 +212,65 @@ fn binary_reports_bad_input_and_exits_non_zero() {
     );
     assert_eq!(listing(dir.path()), vec!["short.csv"]);
 }
+
+/// Trials of 60 rows: 45 tracking (the key on while e is large), then 15 returning (off).
+fn trial_rows(n: usize, seed: u32) -> Vec<Row> {
+    let mut r = rows(n, seed);
+    for (k, row) in r.iter_mut().enumerate() {
+        if k % 60 >= 45 {
+            row.features[6] = 0.0;
+            row.label = 1;
+            row.assist = 0;
+        }
+    }
+    r
+}
+
+#[test]
+fn a_committee_reports_a_cross_validated_estimate_beside_the_baselines_in_its_metadata() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("demo.csv");
+    recording::write_file(&a, &trial_rows(600, 1)).unwrap();
+    let out = dir.path().join("model.onnx");
+    run_train(args(&[a], &out, &["--members", "3", "--threads", "1"])).unwrap();
+    let meta = iart::model::read_meta(&out).unwrap();
+    assert_eq!(
+        meta.hidden,
+        3 * 4,
+        "three members of 4 units folded into one graph"
+    );
+    let p = &meta.provenance;
+    assert_eq!(p["inputs"], "e,v,is_track");
+    let cv = &p["cv_estimate"];
+    assert_eq!(cv["folds"], 3u64, "{cv}");
+    assert_eq!(cv["trials"], 10u64, "{cv}");
+    assert!(cv["episodes"].as_u64().unwrap() >= 10, "{cv}");
+    for k in ["model", "window_logistic", "logistic", "threshold", "never"] {
+        let acc = cv[k]["accuracy"].as_f64().unwrap();
+        assert!((0.0..=100.0).contains(&acc), "{k}: {cv}");
+    }
+    assert_eq!(cv["never"]["tpr"].as_f64(), Some(0.0));
+    assert!(cv["warnings"].is_array());
+}
+
+#[test]
+fn too_few_assisted_episodes_are_warned_about_in_plain_words() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("demo.csv");
+    // Two trials, the key on in one stretch of each only.
+    let mut r = trial_rows(120, 1);
+    for (k, row) in r.iter_mut().enumerate() {
+        let on = (10..20).contains(&(k % 60));
+        row.label = if on { 2 } else { 1 };
+        row.assist = u8::from(on);
+    }
+    recording::write_file(&a, &r).unwrap();
+    let out = dir.path().join("model.onnx");
+    run_train(args(&[a], &out, &["--members", "2", "--threads", "1"])).unwrap();
+    let meta = iart::model::read_meta(&out).unwrap();
+    let warnings = meta.provenance["cv_estimate"]["warnings"].to_string();
+    assert!(
+        warnings.contains("only 2 assisted episode(s)"),
+        "{warnings}"
+    );
+}

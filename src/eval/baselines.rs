@@ -1,8 +1,11 @@
-//! Two instantaneous baselines that see only the current sample, to show what the LSTM's one second of
-//! history buys: [`ThresholdRule`] (assist when the error `e` exceeds θ, the ER law's own switch with
-//! θ chosen for the best accuracy on the training samples) and [`Logistic`] (logistic regression on the
-//! current sample's seven normalised features, fitted by plain full-batch gradient descent on the mean
-//! cross-entropy). Both are pure and deterministic.
+//! The baselines a reviewer asks for beside the LSTM, all fitted on the training recordings only: two
+//! instantaneous ones that see only the current sample — [`ThresholdRule`] (assist when the error `e`
+//! exceeds θ, the ER law's own switch with θ chosen for the best accuracy on the training samples) and
+//! [`Logistic`] (logistic regression on the current sample's seven normalised features, fitted by plain
+//! full-batch gradient descent on the mean cross-entropy) — and [`WindowLogistic`], a ridge-regularised
+//! logistic regression on the whole window of the magnitude features (`e`, `v`, `is_track` at every lag),
+//! fitted by Newton's method, which is what the LSTM's one second of history must beat. All pure and
+//! deterministic.
 
 use serde::Serialize;
 
@@ -201,6 +204,141 @@ impl Logistic {
     }
 }
 
+/// Features of [`WindowLogistic`] at every lag of the window: `e`, `v`, `is_track`.
+pub const WINDOW_FEATURES: [usize; 3] = [E_INDEX, 5, iart_core::features::IS_TRACK];
+
+/// `P(assist) = σ(w · standardise(window of e, v, is_track) + b)`, assist when P > 0.5: a linear model of
+/// the same second of history the LSTM sees, without the curve-specific features.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WindowLogistic {
+    /// Samples per window.
+    pub window: usize,
+    /// Per-input mean (`window × 3`, lag-major).
+    pub mean: Vec<f64>,
+    /// Per-input standard deviation (`window × 3`; 1 for a constant input).
+    pub std: Vec<f64>,
+    /// Weights on the standardised inputs.
+    pub w: Vec<f64>,
+    /// Bias.
+    pub b: f64,
+    /// Ridge penalty `λ/2·|w|²` added to the summed cross-entropy.
+    pub ridge: f64,
+    /// Newton steps taken.
+    pub iterations: usize,
+}
+
+impl WindowLogistic {
+    /// Ridge penalty of [`WindowLogistic::fit`]: small, only so that separable data has a finite optimum.
+    pub const RIDGE: f64 = 1.0;
+
+    fn inputs(window: usize, raw: &[f32]) -> impl Iterator<Item = f64> + '_ {
+        (0..window).flat_map(move |t| {
+            WINDOW_FEATURES
+                .iter()
+                .map(move |&f| raw[t * N_FEATURES + f] as f64)
+        })
+    }
+
+    /// Fits on `windows` (`n × window × 7` raw features) and their labels by Newton's method on the
+    /// ridge-penalised cross-entropy (at most 50 steps, until the step is below 1e-8). Deterministic.
+    pub fn fit(windows: &[f32], window: usize, labels: &[bool]) -> Self {
+        let wl = window * N_FEATURES;
+        let d = window * WINDOW_FEATURES.len();
+        let n = (windows.len() / wl.max(1)).min(labels.len());
+        let mut x = vec![0.0f64; n * d];
+        for (k, raw) in windows.chunks_exact(wl).take(n).enumerate() {
+            for (slot, v) in x[k * d..(k + 1) * d]
+                .iter_mut()
+                .zip(Self::inputs(window, raw))
+            {
+                *slot = v;
+            }
+        }
+        let mut mean = vec![0.0; d];
+        let mut std = vec![1.0; d];
+        if n > 0 {
+            for j in 0..d {
+                let m = (0..n).map(|k| x[k * d + j]).sum::<f64>() / n as f64;
+                let var = (0..n).map(|k| (x[k * d + j] - m).powi(2)).sum::<f64>() / n as f64;
+                mean[j] = m;
+                std[j] = if var.sqrt() > 1e-9 { var.sqrt() } else { 1.0 };
+            }
+            for k in 0..n {
+                for j in 0..d {
+                    x[k * d + j] = (x[k * d + j] - mean[j]) / std[j];
+                }
+            }
+        }
+        // Parameters θ = (w, b); the bias is not penalised.
+        let dim = d + 1;
+        let mut theta = nalgebra::DVector::<f64>::zeros(dim);
+        let mut iterations = 0;
+        for it in 0..50 {
+            let mut grad = nalgebra::DVector::<f64>::zeros(dim);
+            let mut hess = nalgebra::DMatrix::<f64>::zeros(dim, dim);
+            for k in 0..n {
+                let xi = &x[k * d..(k + 1) * d];
+                let z = theta[d] + xi.iter().zip(theta.iter()).map(|(a, w)| a * w).sum::<f64>();
+                let p = sigmoid(z);
+                let r = p - f64::from(u8::from(labels[k]));
+                let s = (p * (1.0 - p)).max(1e-12);
+                for a in 0..dim {
+                    let xa = if a < d { xi[a] } else { 1.0 };
+                    grad[a] += r * xa;
+                    for bb in a..dim {
+                        let xb = if bb < d { xi[bb] } else { 1.0 };
+                        hess[(a, bb)] += s * xa * xb;
+                    }
+                }
+            }
+            for a in 0..dim {
+                for bb in 0..a {
+                    hess[(a, bb)] = hess[(bb, a)];
+                }
+                if a < d {
+                    grad[a] += Self::RIDGE * theta[a];
+                    hess[(a, a)] += Self::RIDGE;
+                } else {
+                    hess[(a, a)] += 1e-9;
+                }
+            }
+            iterations = it + 1;
+            let Some(chol) = nalgebra::linalg::Cholesky::new(hess) else {
+                break;
+            };
+            let step = chol.solve(&grad);
+            theta -= &step;
+            if step.norm() < 1e-8 {
+                break;
+            }
+        }
+        WindowLogistic {
+            window,
+            mean,
+            std,
+            w: theta.iter().take(d).copied().collect(),
+            b: theta[d],
+            ridge: Self::RIDGE,
+            iterations,
+        }
+    }
+
+    /// P(assist) for one raw window (`window × 7`).
+    pub fn probability(&self, raw: &[f32]) -> f64 {
+        let z = Self::inputs(self.window, raw)
+            .zip(self.mean.iter().zip(&self.std))
+            .zip(&self.w)
+            .map(|((v, (m, s)), w)| w * (v - m) / s)
+            .sum::<f64>();
+        sigmoid(z + self.b)
+    }
+
+    /// Decision for one raw window.
+    pub fn predict(&self, raw: &[f32]) -> bool {
+        self.probability(raw) > 0.5
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,5 +401,48 @@ mod tests {
             .filter(|(s, &l)| t.predict(s) == l)
             .count();
         assert!(acc_t < 300, "{acc_t}");
+    }
+
+    #[test]
+    fn the_window_logistic_learns_a_rule_on_the_error_history_that_one_sample_cannot_show() {
+        // Label: the error was above 5 mm one second ago (lag 0 of a 4-sample window); the current
+        // error is independent noise, so no instantaneous rule can do it.
+        let window = 4;
+        let mut rng_state = 7u64;
+        let mut next = || {
+            rng_state = rng_state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((rng_state >> 33) as f32) / (1u64 << 31) as f32
+        };
+        let mut windows = Vec::new();
+        let mut labels = Vec::new();
+        for _ in 0..600 {
+            let mut first = 0.0;
+            for t in 0..window {
+                let e = 10.0 * next();
+                if t == 0 {
+                    first = e;
+                }
+                windows.extend_from_slice(&[0.0, 0.0, 0.0, e, 50.0, 20.0 * next(), 1.0]);
+            }
+            labels.push(first > 5.0);
+        }
+        let m = WindowLogistic::fit(&windows, window, &labels);
+        let wl = window * N_FEATURES;
+        let acc = windows
+            .chunks_exact(wl)
+            .zip(&labels)
+            .filter(|(w, &l)| m.predict(w) == l)
+            .count();
+        assert!(acc >= 570, "{acc}/600");
+        assert!(
+            m.w[0].abs() > 5.0 * m.w[3 * (window - 1)].abs(),
+            "{:?}",
+            m.w
+        );
+        assert!(m.iterations < 50);
+        let again = WindowLogistic::fit(&windows, window, &labels);
+        assert_eq!(m, again, "deterministic");
     }
 }

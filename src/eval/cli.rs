@@ -126,6 +126,8 @@ pub enum ExperimentCommand {
     Special(crate::experiments::special::SpecialArgs),
     /// Realtime evaluation: seven simulated subjects in closed loop through the real server and bridges.
     Realtime(crate::experiments::realtime::RealtimeArgs),
+    /// Generalisation: one demonstration, a new curve, therapists and patients drawn from families.
+    Generalise(crate::experiments::generalise::GeneraliseArgs),
 }
 
 /// Flags of `iart experiment imitation`.
@@ -140,9 +142,12 @@ pub struct ImitationArgs {
     /// Output folder (recordings, models, plots, report.md, summary.json).
     #[arg(long, default_value = "experiments/imitation")]
     pub out: PathBuf,
-    /// Training epochs (the paper: 400).
-    #[arg(long, default_value_t = 400)]
-    pub epochs: usize,
+    /// Training preset (as `iart train --preset`): `generalise` (the default) or `paper`.
+    #[arg(long, value_enum, default_value = "generalise")]
+    pub preset: crate::train::Preset,
+    /// Training epochs (default: the preset's; the paper: 400).
+    #[arg(long)]
+    pub epochs: Option<usize>,
     /// Length of each demonstration and test recording (s).
     #[arg(long, default_value_t = 120.0)]
     pub seconds: f64,
@@ -150,9 +155,9 @@ pub struct ImitationArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6,7,8,9",
           value_parser = clap::value_parser!(u32).range(1..=9))]
     pub subjects: Vec<u32>,
-    /// LSTM units (the paper: 100).
-    #[arg(long, default_value_t = 100)]
-    pub hidden: usize,
+    /// LSTM units (default: the preset's; the paper: 100).
+    #[arg(long)]
+    pub hidden: Option<usize>,
     /// Simulated therapist.
     #[arg(long, default_value = "history")]
     pub therapist: String,
@@ -178,6 +183,7 @@ pub fn run_experiment(args: ExperimentArgs) -> anyhow::Result<()> {
         ExperimentCommand::Dagger(a) => crate::experiments::dagger::run_cli(a),
         ExperimentCommand::Special(a) => crate::experiments::special::run_cli(a),
         ExperimentCommand::Realtime(a) => crate::experiments::realtime::run_cli(a),
+        ExperimentCommand::Generalise(a) => crate::experiments::generalise::run_cli(a),
     }
 }
 
@@ -185,7 +191,7 @@ fn run_imitation(a: ImitationArgs) -> anyhow::Result<()> {
     if a.out.is_file() {
         bail!("--out {} is a file; give a folder", a.out.display());
     }
-    let d = TrainConfig::default();
+    let d = a.preset.config();
     let cfg = ImitationConfig {
         subjects: a.subjects.clone(),
         seconds: a.seconds,
@@ -194,8 +200,8 @@ fn run_imitation(a: ImitationArgs) -> anyhow::Result<()> {
         therapist: a.therapist.clone(),
         assist_returning: a.assist_returning,
         train: TrainConfig {
-            epochs: a.epochs,
-            hidden: a.hidden,
+            epochs: a.epochs.unwrap_or(d.epochs),
+            hidden: a.hidden.unwrap_or(d.hidden),
             threads: a.threads.unwrap_or(d.threads),
             augment_rotation: !a.no_augment_rotation,
             ..d

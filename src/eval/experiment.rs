@@ -140,6 +140,8 @@ pub struct SubjectResult {
     pub theta_mm: f32,
     /// Logistic baseline.
     pub logistic: Metrics,
+    /// Logistic regression on the window of e, v, is_track.
+    pub window_logistic: Metrics,
 }
 
 /// A subject left out, and why.
@@ -205,6 +207,8 @@ pub struct ImitationReport {
     pub threshold: PolicySummary,
     /// Logistic baseline over subjects.
     pub logistic: PolicySummary,
+    /// Window logistic baseline over subjects.
+    pub window_logistic: PolicySummary,
     /// The paper's figures.
     pub paper: PaperFigures,
     /// The targets.
@@ -330,6 +334,7 @@ fn run_subject(
         threshold: b.threshold.metrics,
         theta_mm: baselines.threshold.theta_mm,
         logistic: b.logistic.metrics,
+        window_logistic: b.window_logistic.metrics,
     };
     log(&format!(
         "subject {subject}: {train_curve} → {test_curve}: LSTM {}% (TPR {}, TNR {}), threshold {}%, logistic {}%, {:.0} s training",
@@ -388,6 +393,7 @@ pub fn run_imitation(
     let lstm = summ(|r| &r.lstm);
     let threshold = summ(|r| &r.threshold);
     let logistic = summ(|r| &r.logistic);
+    let window_logistic = summ(|r| &r.window_logistic);
     // "Never assist" scored on each test recording: what accuracy is worth when the therapist rarely assists.
     let majority: Vec<Metrics> = results
         .iter()
@@ -416,6 +422,7 @@ pub fn run_imitation(
         lstm,
         threshold,
         logistic,
+        window_logistic,
         paper: PAPER,
         settings: serde_json::json!({
             "subjects": cfg.subjects,
@@ -430,6 +437,9 @@ pub fn run_imitation(
             "lr": cfg.train.lr,
             "window": WINDOW,
             "augment_rotation": cfg.train.augment_rotation,
+            "members": cfg.train.members,
+            "inputs": cfg.train.inputs.names(),
+            "patience": cfg.train.patience,
         }),
     };
     let json = serde_json::to_string_pretty(&report)?;
@@ -480,6 +490,7 @@ pub fn table(r: &ImitationReport) -> String {
     s.push_str(&row("LSTM (this run)", &r.lstm));
     s.push_str(&row("threshold e > θ", &r.threshold));
     s.push_str(&row("logistic (current sample)", &r.logistic));
+    s.push_str(&row("logistic (window e,v,track)", &r.window_logistic));
     s.push_str(&row("never assist", &r.majority));
     s.push_str(&format!(
         "{:<26} {:>9} {:>15} {:>8} {:>8}\n",

@@ -61,6 +61,8 @@ impl Confusion {
             accuracy: pct(self.tp + self.tn, n),
             tpr: pct(self.tp, self.tp + self.fn_),
             tnr: pct(self.tn, self.tn + self.fp),
+            balanced_accuracy: (pct(self.tp, self.tp + self.fn_) + pct(self.tn, self.tn + self.fp))
+                / 2.0,
             assist_pct_label: pct(self.tp + self.fn_, n),
             assist_pct_model: pct(self.tp + self.fp, n),
             n,
@@ -78,6 +80,9 @@ pub struct Metrics {
     pub tpr: f64,
     /// True-negative rate: of the samples labelled "no assist", the share the policy leaves alone.
     pub tnr: f64,
+    /// Mean of TPR and TNR: what accuracy means when the therapist rarely assists (never-assist
+    /// scores 50 %). NaN when one class is absent.
+    pub balanced_accuracy: f64,
     /// Share of samples labelled "assist".
     pub assist_pct_label: f64,
     /// Share of samples the policy assists.

@@ -26,7 +26,7 @@ use crate::model::{ModelError, Policy, N_FEATURES};
 use crate::recording::{self, Recording, RecordingError};
 use crate::train::{DataError, Dataset, Normalizer};
 
-pub use self::baselines::{Logistic, LogisticConfig, ThresholdRule};
+pub use self::baselines::{Logistic, LogisticConfig, ThresholdRule, WindowLogistic};
 pub use self::metrics::{Confusion, Metrics, Spread};
 
 /// Labelled windows of one or more recordings, plus what the baselines and the plot need per window.
@@ -113,13 +113,26 @@ pub enum EvalError {
     Invalid(String),
 }
 
-/// Both baselines, fitted on training samples.
+/// The baselines, fitted on training windows.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Baselines {
     /// Error-threshold rule.
     pub threshold: ThresholdRule,
     /// Logistic regression on the current sample.
     pub logistic: Logistic,
+    /// Logistic regression on the whole window of `e`, `v`, `is_track`.
+    pub window_logistic: WindowLogistic,
+}
+
+/// Each baseline's decision on every window of a set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaselineDecisions {
+    /// [`ThresholdRule`].
+    pub threshold: Vec<bool>,
+    /// [`Logistic`].
+    pub logistic: Vec<bool>,
+    /// [`WindowLogistic`].
+    pub window_logistic: Vec<bool>,
 }
 
 impl Baselines {
@@ -132,19 +145,57 @@ impl Baselines {
         let threshold = ThresholdRule::fit(&e, &labels);
         let norm = Normalizer::fit(&train.ds);
         let logistic = Logistic::fit(&samples, &labels, &norm, &LogisticConfig::default());
+        let window_logistic = WindowLogistic::fit(&train.ds.windows, train.ds.window, &labels);
         Baselines {
             threshold,
             logistic,
+            window_logistic,
         }
     }
 
-    /// Decisions of the threshold rule and the logistic regression on `set`'s windows.
-    pub fn predict(&self, set: &EvalSet) -> (Vec<bool>, Vec<bool>) {
+    /// Out-of-fold decisions of every baseline on `ds`: for each fold, fitted on the other folds' windows
+    /// and applied to its own (`fold_of[i]` in `0..folds`), as the trainer's committee is scored.
+    pub fn cross_validated(ds: &Dataset, fold_of: &[usize], folds: usize) -> BaselineDecisions {
+        let n = ds.len();
+        let mut out = BaselineDecisions {
+            threshold: vec![false; n],
+            logistic: vec![false; n],
+            window_logistic: vec![false; n],
+        };
+        let set_of = |ds: Dataset| EvalSet {
+            times: vec![0.0; ds.len()],
+            segments: Vec::new(),
+            ds,
+        };
+        for f in 0..folds {
+            let (train, test): (Vec<usize>, Vec<usize>) = (0..n).partition(|&i| fold_of[i] != f);
+            if train.is_empty() || test.is_empty() {
+                continue;
+            }
+            let b = Baselines::fit(&set_of(ds.select(&train)));
+            let d = b.predict(&set_of(ds.select(&test)));
+            for (j, &i) in test.iter().enumerate() {
+                out.threshold[i] = d.threshold[j];
+                out.logistic[i] = d.logistic[j];
+                out.window_logistic[i] = d.window_logistic[j];
+            }
+        }
+        out
+    }
+
+    /// Every baseline's decisions on `set`'s windows.
+    pub fn predict(&self, set: &EvalSet) -> BaselineDecisions {
         let samples = set.current_samples();
-        (
-            samples.iter().map(|s| self.threshold.predict(s)).collect(),
-            samples.iter().map(|s| self.logistic.predict(s)).collect(),
-        )
+        BaselineDecisions {
+            threshold: samples.iter().map(|s| self.threshold.predict(s)).collect(),
+            logistic: samples.iter().map(|s| self.logistic.predict(s)).collect(),
+            window_logistic: set
+                .ds
+                .windows
+                .chunks_exact(set.ds.window_len())
+                .map(|w| self.window_logistic.predict(w))
+                .collect(),
+        }
     }
 }
 
@@ -161,13 +212,17 @@ pub struct BaselineFigures {
     pub params: serde_json::Value,
 }
 
-/// Figures of both baselines.
+/// Figures of every baseline.
 #[derive(Debug, Clone, Serialize)]
 pub struct BaselineReport {
+    /// Never assist: the accuracy floor set by how rarely the therapist assists.
+    pub never: BaselineFigures,
     /// Assist when `e > θ`.
     pub threshold: BaselineFigures,
     /// Logistic regression on the current sample.
     pub logistic: BaselineFigures,
+    /// Logistic regression on the window of `e`, `v`, `is_track`.
+    pub window_logistic: BaselineFigures,
 }
 
 /// The result of `iart eval`: the model's figures at the top level, baselines nested.
@@ -236,19 +291,34 @@ pub fn evaluate(
     let predictions: Vec<bool> = probabilities.iter().map(|&p| p > threshold).collect();
     let labels = set.labels();
     let baselines = baselines.map(|(b, fitted_on)| {
-        let (t, l) = b.predict(set);
+        let d = b.predict(set);
         BaselineReport {
+            never: BaselineFigures {
+                metrics: Metrics::of(&labels, &vec![false; labels.len()]),
+                fitted_on,
+                params: serde_json::json!({}),
+            },
             threshold: BaselineFigures {
-                metrics: Metrics::of(&labels, &t),
+                metrics: Metrics::of(&labels, &d.threshold),
                 fitted_on,
                 params: serde_json::json!({"theta_mm": b.threshold.theta_mm}),
             },
             logistic: BaselineFigures {
-                metrics: Metrics::of(&labels, &l),
+                metrics: Metrics::of(&labels, &d.logistic),
                 fitted_on,
                 params: serde_json::json!({
                     "w": b.logistic.w, "b": b.logistic.b,
                     "iterations": b.logistic.iterations, "train_loss": b.logistic.loss,
+                }),
+            },
+            window_logistic: BaselineFigures {
+                metrics: Metrics::of(&labels, &d.window_logistic),
+                fitted_on,
+                params: serde_json::json!({
+                    "features": "e,v,is_track",
+                    "lags": b.window_logistic.window,
+                    "ridge": b.window_logistic.ridge,
+                    "iterations": b.window_logistic.iterations,
                 }),
             },
         }
@@ -274,16 +344,17 @@ pub fn evaluate(
 pub fn table(ev: &Evaluation) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "{:<28} {:>9} {:>8} {:>8} {:>10} {:>10} {:>8}\n",
-        "policy", "accuracy", "TPR", "TNR", "assist %", "label %", "n"
+        "{:<32} {:>9} {:>8} {:>8} {:>9} {:>10} {:>10} {:>8}\n",
+        "policy", "accuracy", "TPR", "TNR", "bal.acc", "assist %", "label %", "n"
     ));
     let mut line = |name: &str, m: &Metrics| {
         s.push_str(&format!(
-            "{:<28} {:>9} {:>8} {:>8} {:>10} {:>10} {:>8}\n",
+            "{:<32} {:>9} {:>8} {:>8} {:>9} {:>10} {:>10} {:>8}\n",
             name,
             metrics::fmt_pct(m.accuracy),
             metrics::fmt_pct(m.tpr),
             metrics::fmt_pct(m.tnr),
+            metrics::fmt_pct(m.balanced_accuracy),
             metrics::fmt_pct(m.assist_pct_model),
             metrics::fmt_pct(m.assist_pct_label),
             m.n
@@ -297,6 +368,11 @@ pub fn table(ev: &Evaluation) -> String {
             &b.threshold.metrics,
         );
         line("logistic (current sample)", &b.logistic.metrics);
+        line(
+            "logistic (window e, v, is_track)",
+            &b.window_logistic.metrics,
+        );
+        line("never assist", &b.never.metrics);
     }
     let c = ev.metrics.confusion;
     s.push_str(&format!(

@@ -7,10 +7,12 @@
 //! - [`closed_loop`]: the simulated patient with a real model deciding (and, in DAgger, overriding).
 //! - [`boxplot`]: the box-plot PNG.
 //! - [`dagger`], [`special`], [`realtime`]: the experiments.
+//! - [`generalise`]: one demonstration carried to a new curve in a domain-randomised world.
 
 pub mod boxplot;
 pub mod closed_loop;
 pub mod dagger;
+pub mod generalise;
 pub mod realtime;
 pub mod special;
 

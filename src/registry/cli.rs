@@ -148,7 +148,27 @@ pub fn run_models(args: ModelsArgs) -> anyhow::Result<()> {
                     meta.window, meta.rate_hz, meta.threshold, meta.hidden, meta.rc_max
                 );
                 println!("features {}", meta.features.join(","));
+                if let Some(inputs) = meta.provenance.get("inputs").and_then(|v| v.as_str()) {
+                    println!("the LSTM reads {inputs}");
+                }
                 println!("mean {:?}\nstd  {:?}", meta.mean, meta.std);
+                match meta.provenance.get("cv_estimate") {
+                    Some(cv) => {
+                        let acc = |k: &str| cv[k]["accuracy"].as_f64().unwrap_or(f64::NAN);
+                        println!(
+                            "cross-validated on its demonstration ({} trials, {} folds, {} assisted episodes): \
+                             model {:.2} %, window logistic {:.2} %, never assist {:.2} %",
+                            cv["trials"], cv["folds"], cv["episodes"],
+                            acc("model"), acc("window_logistic"), acc("never")
+                        );
+                        for w in cv["warnings"].as_array().into_iter().flatten() {
+                            println!("warning: {}", w.as_str().unwrap_or_default());
+                        }
+                    }
+                    None => {
+                        println!("cross-validated estimate: none (a single model or a retrain)")
+                    }
+                }
                 if let Some(parent) = &e.parent {
                     println!("parent {parent}");
                 }

@@ -149,8 +149,12 @@ pub fn simulate_rows_with(
         ..WorldConfig::default()
     };
     let mut world = World::new(spec.curve.clone(), subject, therapist, cfg)?;
-    Ok(world
-        .run(spec.seconds)
+    Ok(rows_of(world.run(spec.seconds)))
+}
+
+/// Recording rows of simulated samples: the therapist's decision is the row's action and `assist`.
+pub fn rows_of(samples: Vec<iart_core::sim::SimSample>) -> Vec<Row> {
+    samples
         .into_iter()
         .map(|s| {
             let action = if s.label_on { 2 } else { 1 };
@@ -165,7 +169,7 @@ pub fn simulate_rows_with(
                 source: SOURCE_THERAPIST,
             }
         })
-        .collect())
+        .collect()
 }
 
 /// The sidecar of a simulated demonstration (deterministic, see the module doc).

@@ -13,7 +13,8 @@ use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
-use super::{data, plot, train_with_progress, Dataset, TrainConfig};
+use super::{data, plot, train_with_progress, Dataset, Inputs, Preset, TrainConfig};
+use crate::eval::{metrics::fmt_pct, Baselines, Metrics};
 
 /// Flags of `iart train`.
 #[derive(clap::Args, Debug, Clone)]
@@ -24,18 +25,23 @@ pub struct TrainArgs {
     /// Output model file; the loss curve goes next to it as `<name>.loss.png`.
     #[arg(long, short, required_unless_present = "bench_epochs")]
     pub out: Option<PathBuf>,
-    /// Passes over the data.
-    #[arg(long, default_value_t = 400)]
-    pub epochs: usize,
-    /// Windows per Adam step.
-    #[arg(long, default_value_t = 32)]
-    pub batch: usize,
-    /// LSTM units.
-    #[arg(long, default_value_t = 100)]
-    pub hidden: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-3)]
-    pub lr: f32,
+    /// Starting point for every setting below that is not given: `generalise` (the default: what carries
+    /// one demonstration over to a new curve) or `paper` (the paper's LSTM 100 on all 7 features, 400
+    /// epochs, one model).
+    #[arg(long, value_enum, default_value = "generalise")]
+    pub preset: Preset,
+    /// Passes over the data (generalise: at most 150, stopped early; paper: 400).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Windows per Adam step (32).
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// LSTM units, per committee member (generalise: 16; paper: 100).
+    #[arg(long)]
+    pub hidden: Option<usize>,
+    /// Adam learning rate (generalise: 3e-3; paper: 1e-3).
+    #[arg(long)]
+    pub lr: Option<f32>,
     /// Samples per window.
     #[arg(long, default_value_t = 30)]
     pub window: usize,
@@ -45,12 +51,20 @@ pub struct TrainArgs {
     /// Seed for the initial weights and the shuffles.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Fraction of windows (the last ones) held out for validation.
-    #[arg(long, default_value_t = 0.0)]
-    pub val_split: f64,
-    /// Stop after this many epochs without improvement (validation loss if any, else training loss).
+    /// Fraction of windows (the last ones) held out for validation (one model only; a committee holds
+    /// out whole trials).
+    #[arg(long)]
+    pub val_split: Option<f64>,
+    /// Stop after this many epochs without improvement (validation loss if any, else training loss)
+    /// (generalise: 15).
     #[arg(long)]
     pub patience: Option<usize>,
+    /// Committee members, one per fold of the demonstration's trials (generalise: 5; paper: 1).
+    #[arg(long)]
+    pub members: Option<usize>,
+    /// Features the LSTM reads, comma-separated names or `all` (generalise: `e,v,is_track`; paper: all).
+    #[arg(long, value_parser = parse_inputs)]
+    pub inputs: Option<Inputs>,
     /// Assist when P(assist) > threshold (written into the model).
     #[arg(long, default_value_t = 0.5)]
     pub threshold: f32,
@@ -58,7 +72,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 30.0)]
     pub rate_hz: f32,
     /// Turn each window's error vector by a fresh random 3D rotation at every step, so the model ignores
-    /// the direction of a deviation (use when the therapist judges its size, not its direction).
+    /// the direction of a deviation (only matters when `--inputs` includes ex, ey, ez).
     #[arg(long)]
     pub augment_rotation: bool,
     /// No progress bar and no summary.
@@ -89,23 +103,29 @@ impl TrainArgs {
         Standalone::try_parse_from(argv).map(|s| s.args)
     }
 
-    /// The library configuration these flags ask for.
+    /// The library configuration these flags ask for: the preset, with every given flag over it.
     pub fn config(&self) -> TrainConfig {
-        let d = TrainConfig::default();
+        let d = self.preset.config();
         TrainConfig {
-            epochs: self.epochs,
-            batch: self.batch,
-            hidden: self.hidden,
-            lr: self.lr,
+            epochs: self.epochs.unwrap_or(d.epochs),
+            batch: self.batch.unwrap_or(d.batch),
+            hidden: self.hidden.unwrap_or(d.hidden),
+            lr: self.lr.unwrap_or(d.lr),
             threads: self.threads.unwrap_or(d.threads),
             seed: self.seed,
-            val_split: self.val_split,
-            patience: self.patience,
+            val_split: self.val_split.unwrap_or(d.val_split),
+            patience: self.patience.or(d.patience),
             threshold: self.threshold,
             rate_hz: self.rate_hz,
-            augment_rotation: self.augment_rotation,
+            augment_rotation: self.augment_rotation || d.augment_rotation,
+            inputs: self.inputs.unwrap_or(d.inputs),
+            members: self.members.unwrap_or(d.members),
         }
     }
+}
+
+fn parse_inputs(s: &str) -> Result<Inputs, String> {
+    Inputs::parse(s)
 }
 
 /// Formats a time as RFC 3339 UTC with second precision (`2026-05-01T12:00:00Z`).
@@ -210,6 +230,16 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     let mut outcome = train_with_progress(&ds, &cfg, None, &mut on_epoch)?;
     pb.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
+    let estimate = outcome
+        .cv
+        .as_ref()
+        .map(|cv| estimate(&ds, cv, cfg.threshold));
+    if let Some(e) = &estimate {
+        outcome
+            .meta
+            .provenance
+            .insert("cv_estimate".into(), serde_json::to_value(e)?);
+    }
     let prov = &mut outcome.meta.provenance;
     prov.insert(
         "command_line".into(),
@@ -232,6 +262,18 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     std::fs::rename(&tmp_png, &png).with_context(|| format!("writing {}", png.display()))?;
     std::fs::rename(&tmp_model, &out).with_context(|| format!("writing {}", out.display()))?;
     drop(cleanup);
+    match &estimate {
+        Some(e) => eprint!("{}", e.report()),
+        None if !args.quiet => eprintln!(
+            "iart train: no cross-validated estimate (a single model{}); `--members 5` gives one",
+            if cfg.members > 1 {
+                ", the demonstration has only one trial"
+            } else {
+                ""
+            }
+        ),
+        None => {}
+    }
     if !args.quiet {
         eprintln!(
             "iart train: {} epochs in {seconds:.1} s, final loss {:.5} → {} (+ {})",
@@ -242,6 +284,147 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Fewer assisted episodes than this in a demonstration are too few to learn from.
+pub const MIN_EPISODES: usize = 8;
+
+/// One policy's cross-validated figures (%).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct CvFigures {
+    /// Accuracy.
+    pub accuracy: f64,
+    /// True-positive rate.
+    pub tpr: f64,
+    /// True-negative rate.
+    pub tnr: f64,
+    /// Mean of TPR and TNR.
+    pub balanced_accuracy: f64,
+}
+
+impl From<Metrics> for CvFigures {
+    fn from(m: Metrics) -> Self {
+        CvFigures {
+            accuracy: m.accuracy,
+            tpr: m.tpr,
+            tnr: m.tnr,
+            balanced_accuracy: m.balanced_accuracy,
+        }
+    }
+}
+
+/// How well one demonstration is likely to carry over: every window scored by the committee member
+/// that did not see its trial, beside the baselines fitted the same way. Goes into the model's
+/// provenance as `cv_estimate` (what `iart models show` prints).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Estimate {
+    /// Folds of whole trials.
+    pub folds: usize,
+    /// Trials in the demonstration.
+    pub trials: usize,
+    /// Assisted episodes (runs of "on" windows).
+    pub episodes: usize,
+    /// The LSTM committee's members, out of fold.
+    pub model: CvFigures,
+    /// Logistic regression on the window of e, v, is_track.
+    pub window_logistic: CvFigures,
+    /// Logistic regression on the current sample.
+    pub logistic: CvFigures,
+    /// Threshold on e.
+    pub threshold: CvFigures,
+    /// Never assist.
+    pub never: CvFigures,
+    /// Plain-words warnings (empty when the demonstration looks enough).
+    pub warnings: Vec<String>,
+}
+
+impl Estimate {
+    /// The table and warnings `iart train` prints.
+    pub fn report(&self) -> String {
+        let mut s = format!(
+            "iart train: cross-validated estimate over {} trials in {} folds ({} assisted episodes); each \
+             window scored by a model that did not see its trial:\n  {:<34} {:>9} {:>7} {:>7} {:>8}\n",
+            self.trials, self.folds, self.episodes, "policy", "accuracy", "TPR", "TNR", "bal.acc"
+        );
+        for (name, f) in [
+            ("LSTM committee (this model)", &self.model),
+            ("logistic, window of e, v, is_track", &self.window_logistic),
+            ("logistic, current sample", &self.logistic),
+            ("threshold on e", &self.threshold),
+            ("never assist", &self.never),
+        ] {
+            s.push_str(&format!(
+                "  {:<34} {:>9} {:>7} {:>7} {:>8}\n",
+                name,
+                fmt_pct(f.accuracy),
+                fmt_pct(f.tpr),
+                fmt_pct(f.tnr),
+                fmt_pct(f.balanced_accuracy)
+            ));
+        }
+        for w in &self.warnings {
+            s.push_str(&format!("warning: {w}\n"));
+        }
+        s
+    }
+}
+
+/// Runs of "on" targets in data order.
+fn episodes(targets: &[f32]) -> usize {
+    let mut prev = false;
+    let mut n = 0;
+    for &y in targets {
+        let on = y > 0.5;
+        if on && !prev {
+            n += 1;
+        }
+        prev = on;
+    }
+    n
+}
+
+/// The cross-validated [`Estimate`] of a committee trained on `ds`.
+pub fn estimate(ds: &Dataset, cv: &super::CrossValidation, threshold: f32) -> Estimate {
+    let labels: Vec<bool> = ds.targets.iter().map(|&y| y > 0.5).collect();
+    let model: Vec<bool> = cv.oof.iter().map(|&p| p > threshold).collect();
+    let b = Baselines::cross_validated(ds, &cv.fold_of, cv.folds);
+    let fig = |preds: &[bool]| CvFigures::from(Metrics::of(&labels, preds));
+    let e = Estimate {
+        folds: cv.folds,
+        trials: cv.trials,
+        episodes: episodes(&ds.targets),
+        model: fig(&model),
+        window_logistic: fig(&b.window_logistic),
+        logistic: fig(&b.logistic),
+        threshold: fig(&b.threshold),
+        never: fig(&vec![false; labels.len()]),
+        warnings: Vec::new(),
+    };
+    let mut warnings = Vec::new();
+    if e.episodes < MIN_EPISODES {
+        warnings.push(format!(
+            "the demonstration has only {} assisted episode(s); {MIN_EPISODES} or more are needed to learn \
+             when you step in. Record a longer demonstration.",
+            e.episodes
+        ));
+    }
+    if e.model.accuracy.is_nan() || e.model.accuracy <= e.window_logistic.accuracy {
+        warnings.push(format!(
+            "on held-out trials the model ({} %) does not beat a linear model of the same second of \
+             error and speed ({} %); it may not carry over to a new curve. Record a longer or more varied \
+             demonstration before deploying it.",
+            fmt_pct(e.model.accuracy),
+            fmt_pct(e.window_logistic.accuracy)
+        ));
+    }
+    if e.model.accuracy.is_nan() || e.model.accuracy <= e.never.accuracy {
+        warnings.push(format!(
+            "on held-out trials the model ({} %) is no better than never assisting ({} %).",
+            fmt_pct(e.model.accuracy),
+            fmt_pct(e.never.accuracy)
+        ));
+    }
+    Estimate { warnings, ..e }
 }
 
 /// `--bench-epochs N`: times N epochs on `--bench-windows` synthetic windows and prints one line:
@@ -295,7 +478,27 @@ mod tests {
         let a = TrainArgs::parse_from_args(["a.csv", "b.csv", "--out", "m.onnx"]).unwrap();
         assert_eq!(a.recordings.len(), 2);
         let c = a.config();
-        assert_eq!((c.epochs, c.batch, c.hidden, a.window), (400, 32, 100, 30));
+        assert_eq!(
+            c,
+            TrainConfig::generalising(),
+            "no flag: the generalise preset"
+        );
+        let p = TrainArgs::parse_from_args(["a.csv", "-o", "m.onnx", "--preset", "paper"]).unwrap();
+        let c = p.config();
+        assert_eq!((c.epochs, c.batch, c.hidden, p.window), (400, 32, 100, 30));
+        assert_eq!((c.members, c.inputs), (1, Inputs::ALL));
+        let o = TrainArgs::parse_from_args([
+            "a.csv", "-o", "m.onnx", "--hidden", "8", "--inputs", "e,rc",
+        ])
+        .unwrap()
+        .config();
+        assert_eq!(
+            (o.hidden, o.members, o.inputs.names()),
+            (8, 5, "e,rc".to_string())
+        );
+        assert!(
+            TrainArgs::parse_from_args(["a.csv", "-o", "m.onnx", "--inputs", "speed"]).is_err()
+        );
         assert!(
             TrainArgs::parse_from_args(["a.csv"]).is_err(),
             "--out required"

@@ -216,6 +216,21 @@ impl Dataset {
         }
     }
 
+    /// The windows `idx` (in that order) as a data set of their own; the sources are kept as they are.
+    pub fn select(&self, idx: &[usize]) -> Dataset {
+        let wl = self.window_len();
+        Dataset {
+            window: self.window,
+            windows: idx
+                .iter()
+                .flat_map(|&i| self.windows[i * wl..(i + 1) * wl].iter().copied())
+                .collect(),
+            targets: idx.iter().map(|&i| self.targets[i]).collect(),
+            weights: idx.iter().map(|&i| self.weights[i]).collect(),
+            sources: self.sources.clone(),
+        }
+    }
+
     /// Number of windows.
     pub fn len(&self) -> usize {
         self.targets.len()

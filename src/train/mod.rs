@@ -5,11 +5,12 @@
 //!
 //! # Layout
 //! - [`fastmath`]: vectorisable `exp` / `sigmoid` / `tanh` with a tested error bound.
-//! - [`kernels`]: AVX-512 packed recurrent GEMM and run-time CPU dispatch.
+//! - [`kernels`]: packed recurrent GEMMs (AVX-512, AVX2+FMA, portable) chosen at run time.
 //! - [`lstm`]: forward, BPTT backward, loss, Keras-style init and Adam on preallocated workspaces.
 //! - [`data`]: [`Dataset`] (windows, targets, weights), label semantics, input checks, [`Normalizer`].
 //! - [`fit`]: the data-parallel mini-batch loop with early stopping.
 //! - [`augment`]: the optional rotation augmentation of the error vector (`--augment-rotation`).
+//! - [`committee`]: the LSTM's inputs, trials and cross-validation folds, and the committee fold.
 //! - [`plot`]: the loss-curve PNG.
 //! - [`cli`]: `iart train`.
 //!
@@ -18,6 +19,7 @@
 
 pub mod augment;
 pub mod cli;
+pub mod committee;
 pub mod data;
 pub mod fastmath;
 pub mod fit;
@@ -30,6 +32,7 @@ use serde_json::{json, Map, Value};
 
 use crate::model::{LstmWeights, ModelMeta, N_FEATURES};
 
+pub use self::committee::Inputs;
 pub use self::data::{load_files, DataError, DataSource, Dataset, Normalizer};
 pub use self::fit::EpochStats;
 use self::lstm::{Dims, Workspace};
@@ -59,6 +62,13 @@ pub struct TrainConfig {
     pub rate_hz: f32,
     /// Turn each window's error vector by a fresh random rotation at every step ([`augment`]).
     pub augment_rotation: bool,
+    /// The features the LSTM reads ([`Inputs`]); the others get all-zero input weights. Ignored on a
+    /// warm start (the model's own inputs are kept).
+    pub inputs: Inputs,
+    /// Committee size: with 2 or more, one member per fold of the demonstration's trials, each trained
+    /// on the other folds and early-stopped on its own (with `patience`), folded into one LSTM
+    /// ([`committee::fold`]); their out-of-fold outputs are the cross-validated estimate. 1 = one model.
+    pub members: usize,
 }
 
 impl Default for TrainConfig {
@@ -77,8 +87,61 @@ impl Default for TrainConfig {
             threshold: 0.5,
             rate_hz: 30.0,
             augment_rotation: false,
+            inputs: Inputs::ALL,
+            members: 1,
         }
     }
+}
+
+/// Named training settings: `iart train --preset`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// What generalises from one demonstration to a new curve ([`TrainConfig::generalising`]).
+    Generalise,
+    /// The paper's configuration ([`TrainConfig::default`]): 7 features, LSTM 100, 400 epochs.
+    Paper,
+}
+
+impl Preset {
+    /// The configuration of the preset.
+    pub fn config(self) -> TrainConfig {
+        match self {
+            Preset::Generalise => TrainConfig::generalising(),
+            Preset::Paper => TrainConfig::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The default of `iart train`: the LSTM reads the error's magnitude, the speed and the phase
+    /// ([`Inputs::MAGNITUDES`]), a committee of small LSTMs, one per fold of the demonstration's trials,
+    /// each early-stopped on its held-out trials, folded into one graph. Chosen by the measurements in the
+    /// README (the generalisation experiment's development world).
+    pub fn generalising() -> TrainConfig {
+        TrainConfig {
+            epochs: 150,
+            hidden: 16,
+            lr: 3e-3,
+            patience: Some(15),
+            inputs: Inputs::MAGNITUDES,
+            members: 5,
+            ..TrainConfig::default()
+        }
+    }
+}
+
+/// Out-of-fold outputs of a committee: each window scored by the member that did not see its trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CrossValidation {
+    /// Folds (members) actually used (fewer than asked when the demonstration has fewer trials).
+    pub folds: usize,
+    /// Trials in the demonstration.
+    pub trials: usize,
+    /// The fold of every window.
+    pub fold_of: Vec<usize>,
+    /// P(assist) of every window from the member that held its fold out.
+    pub oof: Vec<f32>,
 }
 
 /// A trained model and how training went.
@@ -92,8 +155,10 @@ pub struct TrainOutcome {
     pub losses: Vec<f32>,
     /// Validation loss per epoch (empty without `val_split`).
     pub val_losses: Vec<f32>,
-    /// Epochs actually run.
+    /// Epochs actually run (by the first member of a committee).
     pub epochs_run: usize,
+    /// The committee's out-of-fold outputs (`None` for a single model or a warm start).
+    pub cv: Option<CrossValidation>,
 }
 
 /// Errors of [`train`] / [`train_init`].
@@ -220,6 +285,15 @@ fn check_config(cfg: &TrainConfig, n: usize) -> Result<(), TrainError> {
     if cfg.patience == Some(0) {
         return bad("patience must be at least 1".into());
     }
+    if cfg.members == 0 {
+        return bad("members must be at least 1".into());
+    }
+    if cfg.members > 1 && cfg.val_split > 0.0 {
+        return bad(format!(
+            "a committee of {} members holds out whole trials itself; val-split {} applies to one model only",
+            cfg.members, cfg.val_split
+        ));
+    }
     let (train_idx, val_idx) = data::split_indices(n, cfg.val_split);
     if train_idx.is_empty() || (cfg.val_split > 0.0 && val_idx.is_empty()) {
         return bad(format!(
@@ -288,16 +362,13 @@ pub fn train_with_progress(
         input: N_FEATURES,
         steps: ds.window,
     };
-    let x = norm.apply(&ds.windows);
-    let (train_idx, val_idx) = data::split_indices(ds.len(), cfg.val_split);
-    let fd = fit::FitData {
-        x: &x,
-        targets: &ds.targets,
-        weights: &ds.weights,
-        train: &train_idx,
-        val: &val_idx,
-        rotate_seed: cfg.augment_rotation.then_some(cfg.seed),
+    let inputs = if warm {
+        Inputs::of_weights(&weights_from_params(dims, &params))
+    } else {
+        cfg.inputs
     };
+    let mut x = norm.apply(&ds.windows);
+    inputs.blank(&mut x);
     let settings = fit::FitSettings {
         dims,
         epochs: cfg.epochs,
@@ -306,20 +377,109 @@ pub fn train_with_progress(
         threads: cfg.threads,
         patience: cfg.patience,
     };
-    let report = fit::fit(&mut params, &fd, &settings, &mut rng, progress);
+    let rotate_seed = |seed: u64| cfg.augment_rotation.then_some(seed);
+    let committee = !warm && cfg.members > 1;
+    let (mut weights, report, cv, member_epochs) = if committee {
+        let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
+        let trials = committee::trial_ids(&ds.windows, ds.window, &per_recording);
+        let (fold_of, k) = committee::trial_folds(&trials, cfg.members);
+        let n_trials = trials.last().map_or(0, |t| t + 1);
+        let mut members = Vec::with_capacity(k);
+        let mut first_report = None;
+        let mut member_epochs = Vec::with_capacity(k);
+        let mut oof = vec![f32::NAN; ds.len()];
+        for f in 0..k {
+            // One member per fold: trained on the other folds' trials, stopped on its own. With one
+            // trial only (k = 1) the member trains on everything and nothing is held out.
+            let (train_idx, val_idx): (Vec<usize>, Vec<usize>) = if k > 1 {
+                (0..ds.len()).partition(|&i| fold_of[i] != f)
+            } else {
+                ((0..ds.len()).collect(), Vec::new())
+            };
+            let seed = cfg.seed.wrapping_add(0x9E37_79B9 * f as u64);
+            let mut mrng = rand_pcg::Pcg64::seed_from_u64(seed);
+            let mut p = lstm::init_params(dims, &mut mrng);
+            let fd = fit::FitData {
+                x: &x,
+                targets: &ds.targets,
+                weights: &ds.weights,
+                train: &train_idx,
+                val: &val_idx,
+                rotate_seed: rotate_seed(seed),
+            };
+            let mut quiet = |_: &EpochStats| {};
+            let r = fit::fit(
+                &mut p,
+                &fd,
+                &settings,
+                &mut mrng,
+                if f == 0 { &mut *progress } else { &mut quiet },
+            );
+            if !val_idx.is_empty() {
+                let mut ws = Workspace::new(dims, 256);
+                for chunk in val_idx.chunks(256) {
+                    ws.load(&x, chunk);
+                    for (&i, &pi) in chunk.iter().zip(lstm::forward(&p, &mut ws, chunk.len())) {
+                        oof[i] = pi;
+                    }
+                }
+            }
+            member_epochs.push(r.best_epoch.unwrap_or(r.epochs_run));
+            first_report.get_or_insert(r);
+            let mut w = weights_from_params(dims, &p);
+            inputs.mask_weights(&mut w);
+            members.push(w);
+        }
+        let folded = committee::fold(&members).map_err(TrainError::Config)?;
+        let cv = (k > 1).then_some(CrossValidation {
+            folds: k,
+            trials: n_trials,
+            fold_of,
+            oof,
+        });
+        let report = first_report.expect("at least one member");
+        (folded, report, cv, member_epochs)
+    } else {
+        let (train_idx, val_idx) = data::split_indices(ds.len(), cfg.val_split);
+        let fd = fit::FitData {
+            x: &x,
+            targets: &ds.targets,
+            weights: &ds.weights,
+            train: &train_idx,
+            val: &val_idx,
+            rotate_seed: rotate_seed(cfg.seed),
+        };
+        let report = fit::fit(&mut params, &fd, &settings, &mut rng, progress);
+        let epochs = vec![report.best_epoch.unwrap_or(report.epochs_run)];
+        (weights_from_params(dims, &params), report, None, epochs)
+    };
+    inputs.mask_weights(&mut weights);
 
-    let mut meta = ModelMeta::paper_defaults(hidden, norm.rc_max);
+    let mut meta = ModelMeta::paper_defaults(weights.hidden, norm.rc_max);
     meta.window = ds.window;
     meta.rate_hz = cfg.rate_hz;
     meta.threshold = cfg.threshold;
     norm.write_meta(&mut meta);
     meta.provenance = provenance(ds, cfg, &report, hidden, warm);
+    meta.provenance
+        .insert("inputs".into(), json!(inputs.names()));
+    meta.provenance
+        .insert("members".into(), json!(member_epochs.len()));
+    meta.provenance
+        .insert("member_hidden".into(), json!(hidden));
+    meta.provenance
+        .insert("member_epochs".into(), json!(member_epochs));
+    if let Some(cv) = &cv {
+        meta.provenance.insert("cv_folds".into(), json!(cv.folds));
+        meta.provenance.insert("trials".into(), json!(cv.trials));
+    }
     Ok(TrainOutcome {
-        weights: weights_from_params(dims, &params),
+        weights,
         meta,
         losses: report.losses,
         val_losses: report.val_losses,
         epochs_run: report.epochs_run,
+        cv,
     })
 }
 
@@ -422,6 +582,97 @@ mod tests {
         )
         .unwrap();
         ds
+    }
+
+    /// The toy task in trials: 45 tracking rows then 15 returning rows (never assisted), repeated.
+    fn toy_trials(n_rows: usize, window: usize, seed: u64) -> Dataset {
+        let mut ds = toy_dataset(n_rows, window, seed);
+        let wl = window * N_FEATURES;
+        // Rewrite is_track of every sample from its row index (window k covers rows k..k+window).
+        let n = ds.len();
+        for k in 0..n {
+            for t in 0..window {
+                let row = k + t;
+                let tracking = row % 60 < 45;
+                ds.windows[k * wl + t * N_FEATURES + 6] = if tracking { 1.0 } else { 0.0 };
+                if t == window - 1 && !tracking {
+                    ds.targets[k] = 0.0;
+                }
+            }
+        }
+        ds
+    }
+
+    #[test]
+    fn a_committee_holds_out_whole_trials_and_scores_every_window_once_out_of_fold() {
+        let ds = toy_trials(600, 6, 11);
+        let cfg = TrainConfig {
+            members: 3,
+            inputs: Inputs::MAGNITUDES,
+            patience: Some(3),
+            ..small_cfg()
+        };
+        let out = train(&ds, &cfg).unwrap();
+        let cv = out.cv.as_ref().expect("several trials: cross-validated");
+        assert_eq!(cv.folds, 3);
+        assert!(cv.trials >= 9, "{} trials", cv.trials);
+        assert_eq!(cv.oof.len(), ds.len());
+        assert!(cv.oof.iter().all(|p| p.is_finite()), "every window scored");
+        let trials = committee::trial_ids(&ds.windows, 6, &[ds.len()]);
+        for (i, &f) in cv.fold_of.iter().enumerate() {
+            assert_eq!(f, trials[i] % 3, "whole trials per fold");
+        }
+        assert_eq!(out.weights.hidden, 3 * cfg.hidden);
+        assert_eq!(out.meta.hidden, 3 * cfg.hidden);
+        assert_eq!(Inputs::of_weights(&out.weights), Inputs::MAGNITUDES);
+        // The held-out figures are informative: the toy rule is learnable from e.
+        let acc = cv
+            .oof
+            .iter()
+            .zip(&ds.targets)
+            .filter(|(p, y)| (**p > 0.5) == (**y > 0.5))
+            .count() as f64
+            / ds.len() as f64;
+        assert!(acc > 0.8, "out-of-fold accuracy {acc}");
+        let again = train(&ds, &cfg).unwrap();
+        assert_eq!(out.weights, again.weights, "deterministic");
+        assert!(
+            matches!(
+                train(
+                    &ds,
+                    &TrainConfig {
+                        val_split: 0.2,
+                        ..cfg.clone()
+                    }
+                ),
+                Err(TrainError::Config(_))
+            ),
+            "a committee holds out trials itself"
+        );
+    }
+
+    #[test]
+    fn the_exported_committee_ignores_the_error_direction_and_the_curvature() {
+        let ds = toy_trials(400, 6, 12);
+        let cfg = TrainConfig {
+            members: 2,
+            inputs: Inputs::MAGNITUDES,
+            epochs: 5,
+            ..small_cfg()
+        };
+        let out = train(&ds, &cfg).unwrap();
+        let norm = Normalizer::from_meta(&out.meta);
+        let a: Vec<f32> = (0..20).flat_map(|i| ds.window_at(i).to_vec()).collect();
+        let mut b = a.clone();
+        for s in b.chunks_exact_mut(N_FEATURES) {
+            s[0] = -s[0] + 40.0;
+            s[2] = 3.0;
+            s[4] = f32::INFINITY;
+        }
+        assert_eq!(
+            predict(&out.weights, &norm, 6, &a).unwrap(),
+            predict(&out.weights, &norm, 6, &b).unwrap()
+        );
     }
 
     fn small_cfg() -> TrainConfig {
