@@ -72,7 +72,10 @@ fn tiny_imitation_experiment_writes_the_report() {
             assert!(dir.join(f).is_file(), "{} missing", dir.join(f).display());
         }
         let meta = iart::model::read_meta(&dir.join("model.onnx")).unwrap();
-        assert_eq!((meta.window, meta.hidden), (30, 4));
+        // The default preset's committee: one 4-unit member per fold of the demonstration's trials.
+        let members = meta.provenance["members"].as_u64().unwrap() as usize;
+        assert!((1..=5).contains(&members), "{members}");
+        assert_eq!((meta.window, meta.hidden), (30, 4 * members));
     }
     let mean = v["lstm"]["accuracy"]["mean"].as_f64().unwrap();
     let accs: Vec<f64> = subjects

@@ -110,7 +110,10 @@ fn trains_and_writes_model_loss_curve_and_provenance() {
     let png = std::fs::read(dir.path().join("model.loss.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
     let meta = iart::model::read_meta(&out).unwrap();
-    assert_eq!((meta.window, meta.hidden), (5, 4));
+    // Two recordings of one tracking stretch each: two trials, so a committee of two 4-unit members.
+    assert_eq!((meta.window, meta.hidden), (5, 8));
+    assert_eq!(meta.provenance["members"], 2u64);
+    assert_eq!(meta.provenance["cv_folds"], 2u64);
     assert!(meta.rc_max.is_finite() && meta.rc_max > 60.0);
     let p = &meta.provenance;
     let data = p["data"].as_array().unwrap();
