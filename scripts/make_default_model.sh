@@ -5,21 +5,23 @@
 #
 # 1. Simulates one demonstration per preset subject (1..9) with the `history` therapist on the training
 #    curves helix, figure8, trefoil, circle, spiral (in rotation), DEMO_SECONDS each, seed 100 + subject.
-# 2. Trains the paper's LSTM on all of them (100 tanh units, window 30, batch 32, Adam 1e-3, MSE,
-#    EPOCHS epochs, seed 42, with the rotation augmentation of the error vector) into
-#    models/default.onnx (+ models/default.loss.png).
-# 3. Simulates held-out recordings on curves never trained on (sinusoid, square, zigzag, line; seed
+# 2. Simulates the domain-randomised world's demonstrations for seeds 101-104 (five therapist families
+#    each, 120 s; `iart experiment generalise --seeds 101,102,103,104`, whose evaluation seeds are 1-5),
+#    so the default model stands for many therapists, not one.
+# 3. Trains with `iart train`'s default (the generalise preset: a committee of five 16-unit LSTMs on
+#    e, v, is_track, one per fold of the demonstrations' trials, early-stopped on held-out trials and
+#    folded into one graph), seed 42, into models/default.onnx (+ models/default.loss.png).
+# 4. Simulates held-out recordings on curves never trained on (sinusoid, square, zigzag, line; seed
 #    200 + subject) and evaluates the model on them with both baselines fitted on the training data,
 #    writing OUT_DIR/eval.txt, OUT_DIR/eval.json and OUT_DIR/eval.png (the first two also copied to
 #    models/default.eval.txt and models/default.eval.json).
 #
-# Environment: EPOCHS (default 100), DEMO_SECONDS (60), TEST_SECONDS (60), THREADS (all cores),
+# Environment: DEMO_SECONDS (60), TEST_SECONDS (60), THREADS (all cores),
 # IART (binary; default: built here with `cargo build --release`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 OUT=${1:-target/default-model}
-EPOCHS=${EPOCHS:-100}
 DEMO_SECONDS=${DEMO_SECONDS:-60}
 TEST_SECONDS=${TEST_SECONDS:-60}
 TRAIN_CURVES=(helix figure8 trefoil circle spiral)
@@ -50,8 +52,12 @@ for s in 1 2 3 4 5 6 7 8 9; do
   heldout+=("$f")
 done
 
-"$IART" train "${train[@]}" --out models/default.onnx --epochs "$EPOCHS" --hidden 100 --window 30 \
-  --batch 32 --lr 0.001 --seed 42 --augment-rotation "${THREAD_FLAG[@]}"
+rm -rf "$OUT/families"
+"$IART" experiment generalise --seeds 101,102,103,104 --out "$OUT/families" --no-plots "${THREAD_FLAG[@]}" \
+  > "$OUT/families.txt"
+train+=("$OUT"/families/*/demo.csv)
+
+"$IART" train "${train[@]}" --out models/default.onnx --seed 42 "${THREAD_FLAG[@]}"
 
 "$IART" eval --model models/default.onnx "${heldout[@]}" --baselines --train "${train[@]}" \
   --plot "$OUT/eval.png" | tee "$OUT/eval.txt"
