@@ -263,6 +263,8 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     std::fs::rename(&tmp_model, &out).with_context(|| format!("writing {}", out.display()))?;
     drop(cleanup);
     match &estimate {
+        // --quiet keeps the warnings: they are what a therapist must not miss.
+        Some(e) if args.quiet => e.warnings.iter().for_each(|w| eprintln!("warning: {w}")),
         Some(e) => eprint!("{}", e.report()),
         None if !args.quiet => eprintln!(
             "iart train: no cross-validated estimate (a single model{}); `--members 5` gives one",
