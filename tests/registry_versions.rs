@@ -146,6 +146,8 @@ fn models_cli_lists_shows_promotes_and_rolls_back() {
         ok && out.contains("window 30 samples") && out.contains("evaluation"),
         "{out}"
     );
+    // A model trained by the library (not `iart train`) carries no cross-validated estimate, and says so.
+    assert!(out.contains("cross-validated estimate: none"), "{out}");
     let (ok, out) = run(&["rollback"]);
     assert!(ok && out.contains("current → v1.onnx"), "{out}");
     let (ok, out) = run(&["promote", "9"]);

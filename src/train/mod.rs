@@ -840,6 +840,10 @@ mod tests {
                 patience: Some(0),
                 ..small_cfg()
             },
+            TrainConfig {
+                members: 0,
+                ..small_cfg()
+            },
         ] {
             assert!(
                 matches!(train(&ds, &cfg), Err(TrainError::Config(_))),
