@@ -566,17 +566,7 @@ mod tests {
 
     const DT: f64 = 1.0 / 30.0;
 
-    fn st(e: f64, v: f64, tracking: bool) -> LocalState {
-        LocalState {
-            ex: e,
-            ey: 0.0,
-            ez: 0.0,
-            e,
-            rc: 40.0,
-            v,
-            is_track: if tracking { 1.0 } else { 0.0 },
-        }
-    }
+    use crate::sim::therapist::test_state as st;
 
     /// Decisions of a fresh therapist over a profile `(e, v)(t)` of tracking states at 30 Hz.
     fn run(th: &DrawnTherapist, secs: f64, ev: impl Fn(f64) -> (f64, f64)) -> Vec<bool> {

@@ -703,23 +703,27 @@ impl OverrideRule {
     }
 }
 
+/// A tracking (or returning) state with error `e` along x and speed `v`: what the therapist tests feed.
+#[cfg(test)]
+pub(crate) fn test_state(e: f64, v: f64, tracking: bool) -> LocalState {
+    LocalState {
+        ex: e,
+        ey: 0.0,
+        ez: 0.0,
+        e,
+        rc: 40.0,
+        v,
+        is_track: if tracking { 1.0 } else { 0.0 },
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     const DT: f64 = 1.0 / 30.0;
 
-    fn st(e: f64, v: f64, tracking: bool) -> LocalState {
-        LocalState {
-            ex: e,
-            ey: 0.0,
-            ez: 0.0,
-            e,
-            rc: 40.0,
-            v,
-            is_track: if tracking { 1.0 } else { 0.0 },
-        }
-    }
+    use super::test_state as st;
 
     /// Run a therapist over an error profile `e(t)` sampled at 30 Hz; returns the decisions.
     fn run(th: &mut dyn Therapist, secs: f64, e: impl Fn(f64) -> f64) -> Vec<bool> {
