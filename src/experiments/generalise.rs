@@ -26,7 +26,7 @@ use iart_core::sim::families::{CurveFamily, PatientFamily, TherapistFamily};
 use iart_core::sim::{Subject, World, WorldConfig};
 
 use crate::eval::metrics::{fmt_pct, Metrics, Spread};
-use crate::eval::{evaluate, Baselines, EvalSet};
+use crate::eval::{evaluate, Baselines, EvalSet, Evaluation};
 use crate::model::{self, Backend};
 use crate::recording::{self, Recording, Row};
 use crate::train::{self, Dataset, TrainConfig};
@@ -187,20 +187,22 @@ fn percent_on(ds: &Dataset) -> f64 {
     100.0 * ds.positives() as f64 / ds.len().max(1) as f64
 }
 
-/// Trains on `ds`, writes the model to `path`, evaluates it through tract on `test`.
+/// Trains on `ds`, writes the model to `path`, evaluates it through tract on `test` (with `baselines`
+/// scored on the same windows, if given); returns the evaluation and the training time (s).
 fn train_and_score(
     ds: &Dataset,
     cfg: &TrainConfig,
     path: &Path,
     test: &EvalSet,
-) -> anyhow::Result<(Metrics, f64)> {
+    baselines: Option<&Baselines>,
+) -> anyhow::Result<(Evaluation, f64)> {
     let started = Instant::now();
     let outcome = train::train(ds, cfg).context("training")?;
     let seconds = started.elapsed().as_secs_f64();
     model::write_onnx(path, &outcome.weights, &outcome.meta)?;
     let policy = model::load_policy(path, Backend::Tract)?;
-    let ev = evaluate(policy.as_ref(), test, None)?;
-    Ok((ev.metrics, seconds))
+    let ev = evaluate(policy.as_ref(), test, baselines.map(|b| (b, "train")))?;
+    Ok((ev, seconds))
 }
 
 fn run_case(
@@ -259,21 +261,35 @@ fn run_case(
         seed,
         ..cfg.train.clone()
     };
-    let (model_m, train_seconds) =
-        train_and_score(&train_set.ds, &tcfg, &dir.join("model.onnx"), &test_set)?;
+    let fitted = Baselines::fit(&train_set);
+    let (ev, train_seconds) = train_and_score(
+        &train_set.ds,
+        &tcfg,
+        &dir.join("model.onnx"),
+        &test_set,
+        Some(&fitted),
+    )?;
+    let b = ev.baselines.context("baselines missing")?;
     let paper = if cfg.compare_paper {
         let pcfg = TrainConfig {
             seed,
             threads: cfg.train.threads,
             ..TrainConfig::default()
         };
-        Some(train_and_score(&train_set.ds, &pcfg, &dir.join("paper.onnx"), &test_set)?.0)
+        Some(
+            train_and_score(
+                &train_set.ds,
+                &pcfg,
+                &dir.join("paper.onnx"),
+                &test_set,
+                None,
+            )?
+            .0
+            .metrics,
+        )
     } else {
         None
     };
-    let b = Baselines::fit(&train_set);
-    let d = b.predict(&test_set);
-    let labels = test_set.labels();
     let case = Case {
         seed,
         therapist: family.name(),
@@ -283,15 +299,15 @@ fn run_case(
         train_curve: format!("{}: {train_label}", train_cf.name()),
         test_curve: format!("{}: {test_label}", test_cf.name()),
         assist_pct_train: percent_on(&train_set.ds),
-        assist_pct_test: percent_on(&test_set.ds),
+        assist_pct_test: ev.metrics.assist_pct_label,
         train_windows: train_set.len(),
         train_seconds,
-        model: model_m,
+        model: ev.metrics,
         paper,
-        never: Metrics::of(&labels, &vec![false; labels.len()]),
-        threshold: Metrics::of(&labels, &d.threshold),
-        logistic: Metrics::of(&labels, &d.logistic),
-        window_logistic: Metrics::of(&labels, &d.window_logistic),
+        never: b.never.metrics,
+        threshold: b.threshold.metrics,
+        logistic: b.logistic.metrics,
+        window_logistic: b.window_logistic.metrics,
     };
     log(&format!(
         "seed {seed} {:<13} {:<9} {} → {}: model {}% (TPR {}, TNR {}), window logistic {}%, never {}%, label {}%, {:.1} s",

@@ -291,30 +291,6 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
 /// Fewer assisted episodes than this in a demonstration are too few to learn from.
 pub const MIN_EPISODES: usize = 8;
 
-/// One policy's cross-validated figures (%).
-#[derive(Debug, Clone, Copy, serde::Serialize)]
-pub struct CvFigures {
-    /// Accuracy.
-    pub accuracy: f64,
-    /// True-positive rate.
-    pub tpr: f64,
-    /// True-negative rate.
-    pub tnr: f64,
-    /// Mean of TPR and TNR.
-    pub balanced_accuracy: f64,
-}
-
-impl From<Metrics> for CvFigures {
-    fn from(m: Metrics) -> Self {
-        CvFigures {
-            accuracy: m.accuracy,
-            tpr: m.tpr,
-            tnr: m.tnr,
-            balanced_accuracy: m.balanced_accuracy,
-        }
-    }
-}
-
 /// How well one demonstration is likely to carry over: every window scored by the committee member
 /// that did not see its trial, beside the baselines fitted the same way. Goes into the model's
 /// provenance as `cv_estimate` (what `iart models show` prints).
@@ -327,15 +303,15 @@ pub struct Estimate {
     /// Assisted episodes (runs of "on" windows).
     pub episodes: usize,
     /// The LSTM committee's members, out of fold.
-    pub model: CvFigures,
+    pub model: Metrics,
     /// Logistic regression on the window of e, v, is_track.
-    pub window_logistic: CvFigures,
+    pub window_logistic: Metrics,
     /// Logistic regression on the current sample.
-    pub logistic: CvFigures,
+    pub logistic: Metrics,
     /// Threshold on e.
-    pub threshold: CvFigures,
+    pub threshold: Metrics,
     /// Never assist.
-    pub never: CvFigures,
+    pub never: Metrics,
     /// Plain-words warnings (empty when the demonstration looks enough).
     pub warnings: Vec<String>,
 }
@@ -390,8 +366,8 @@ pub fn estimate(ds: &Dataset, cv: &super::CrossValidation, threshold: f32) -> Es
     let labels: Vec<bool> = ds.targets.iter().map(|&y| y > 0.5).collect();
     let model: Vec<bool> = cv.oof.iter().map(|&p| p > threshold).collect();
     let b = Baselines::cross_validated(ds, &cv.fold_of, cv.folds);
-    let fig = |preds: &[bool]| CvFigures::from(Metrics::of(&labels, preds));
-    let e = Estimate {
+    let fig = |preds: &[bool]| Metrics::of(&labels, preds);
+    let mut e = Estimate {
         folds: cv.folds,
         trials: cv.trials,
         episodes: episodes(&ds.targets),
@@ -402,16 +378,15 @@ pub fn estimate(ds: &Dataset, cv: &super::CrossValidation, threshold: f32) -> Es
         never: fig(&vec![false; labels.len()]),
         warnings: Vec::new(),
     };
-    let mut warnings = Vec::new();
     if e.episodes < MIN_EPISODES {
-        warnings.push(format!(
+        e.warnings.push(format!(
             "the demonstration has only {} assisted episode(s); {MIN_EPISODES} or more are needed to learn \
              when you step in. Record a longer demonstration.",
             e.episodes
         ));
     }
     if e.model.accuracy.is_nan() || e.model.accuracy <= e.window_logistic.accuracy {
-        warnings.push(format!(
+        e.warnings.push(format!(
             "on held-out trials the model ({} %) does not beat a linear model of the same second of \
              error and speed ({} %); it may not carry over to a new curve. Record a longer or more varied \
              demonstration before deploying it.",
@@ -420,13 +395,13 @@ pub fn estimate(ds: &Dataset, cv: &super::CrossValidation, threshold: f32) -> Es
         ));
     }
     if e.model.accuracy.is_nan() || e.model.accuracy <= e.never.accuracy {
-        warnings.push(format!(
+        e.warnings.push(format!(
             "on held-out trials the model ({} %) is no better than never assisting ({} %).",
             fmt_pct(e.model.accuracy),
             fmt_pct(e.never.accuracy)
         ));
     }
-    Estimate { warnings, ..e }
+    e
 }
 
 /// `--bench-epochs N`: times N epochs on `--bench-windows` synthetic windows and prints one line:

@@ -246,14 +246,19 @@ pub fn predict(
         input: weights.input,
         steps: window,
     };
-    let mut ws = Workspace::new(d, n.clamp(1, 256));
     let idx: Vec<usize> = (0..n).collect();
-    let mut out = Vec::with_capacity(n);
+    Ok(forward_windows(&p, d, &x, &idx))
+}
+
+/// The outputs of `params` on the normalised windows `idx` of `x`, in that order (chunks of at most 256).
+fn forward_windows(params: &[f32], dims: Dims, x: &[f32], idx: &[usize]) -> Vec<f32> {
+    let mut ws = Workspace::new(dims, idx.len().clamp(1, 256));
+    let mut out = Vec::with_capacity(idx.len());
     for chunk in idx.chunks(ws.capacity()) {
-        ws.load(&x, chunk);
-        out.extend_from_slice(lstm::forward(&p, &mut ws, chunk.len()));
+        ws.load(x, chunk);
+        out.extend_from_slice(lstm::forward(params, &mut ws, chunk.len()));
     }
-    Ok(out)
+    out
 }
 
 fn check_config(cfg: &TrainConfig, n: usize) -> Result<(), TrainError> {
@@ -415,20 +420,12 @@ pub fn train_with_progress(
                 &mut mrng,
                 if f == 0 { &mut *progress } else { &mut quiet },
             );
-            if !val_idx.is_empty() {
-                let mut ws = Workspace::new(dims, 256);
-                for chunk in val_idx.chunks(256) {
-                    ws.load(&x, chunk);
-                    for (&i, &pi) in chunk.iter().zip(lstm::forward(&p, &mut ws, chunk.len())) {
-                        oof[i] = pi;
-                    }
-                }
+            for (&i, pi) in val_idx.iter().zip(forward_windows(&p, dims, &x, &val_idx)) {
+                oof[i] = pi;
             }
             member_epochs.push(r.best_epoch.unwrap_or(r.epochs_run));
             first_report.get_or_insert(r);
-            let mut w = weights_from_params(dims, &p);
-            inputs.mask_weights(&mut w);
-            members.push(w);
+            members.push(weights_from_params(dims, &p));
         }
         let folded = committee::fold(&members).map_err(TrainError::Config)?;
         let cv = (k > 1).then_some(CrossValidation {
@@ -460,7 +457,7 @@ pub fn train_with_progress(
     meta.rate_hz = cfg.rate_hz;
     meta.threshold = cfg.threshold;
     norm.write_meta(&mut meta);
-    meta.provenance = provenance(ds, cfg, &report, hidden, warm);
+    meta.provenance = provenance(ds, cfg, &report, weights.hidden, warm);
     meta.provenance
         .insert("inputs".into(), json!(inputs.names()));
     meta.provenance
