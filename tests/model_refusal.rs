@@ -196,6 +196,43 @@ fn model_refuses_graph_constants_that_disagree_with_metadata() {
     assert!(refused(&path).contains("expected the iart-lstm-v1 chain"));
 }
 
+/// A good file with one weight of initializer `tensor` replaced by `value`.
+fn with_bad_weight(tensor: &str, value: f32) -> Vec<u8> {
+    let mut proto = good_proto();
+    let t = proto
+        .graph
+        .as_mut()
+        .unwrap()
+        .initializer
+        .iter_mut()
+        .find(|t| t.name == tensor)
+        .unwrap();
+    t.float_data[0] = value;
+    proto.encode_to_vec()
+}
+
+#[test]
+fn model_refuses_nan_or_infinite_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    for (tensor, value, named) in [
+        ("R", f32::NAN, "`r`"),
+        ("W", f32::INFINITY, "`w`"),
+        ("W_out", f32::NEG_INFINITY, "`w_out`"),
+        ("b_out", f32::NAN, "`b_out`"),
+    ] {
+        let path = write(&dir, "nan.onnx", &with_bad_weight(tensor, value));
+        let msg = refused(&path);
+        assert!(
+            msg.contains(named) && msg.contains("NaN or infinity"),
+            "{tensor}: {msg}"
+        );
+        assert!(matches!(
+            read_meta(&path).unwrap_err(),
+            ModelError::NonFinite { .. }
+        ));
+    }
+}
+
 #[test]
 fn model_refuses_truncated_file() {
     let dir = tempfile::tempdir().unwrap();

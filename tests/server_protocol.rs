@@ -345,6 +345,58 @@ async fn error_3_unknown_or_unsafe_model_names() {
 }
 
 #[tokio::test]
+async fn error_3_for_a_model_with_nan_weights_and_other_sessions_carry_on() {
+    use iart::model::proto::ModelProto;
+    use prost::Message as _;
+    let fx = fixture();
+    let (_, _) = write_model(&fx.models.join("p1/v1.onnx"), 3, 40);
+    let mut proto = ModelProto::decode(
+        std::fs::read(fx.models.join("p1/v1.onnx"))
+            .unwrap()
+            .as_slice(),
+    )
+    .unwrap();
+    let r = proto
+        .graph
+        .as_mut()
+        .unwrap()
+        .initializer
+        .iter_mut()
+        .find(|t| t.name == "R")
+        .unwrap();
+    r.float_data[0] = f32::NAN;
+    std::fs::write(fx.models.join("p1/v1.onnx"), proto.encode_to_vec()).unwrap();
+    std::fs::write(fx.models.join("p1/current"), "v1.onnx\n").unwrap();
+    let srv = start(fx.config()).await;
+    let (mut other, _) = open(srv.addr, "p2", Mode::Assist).await;
+    for named in ["", "p1/v1"] {
+        let mut c = connect(srv.addr).await;
+        let mut h = hello("p1", Mode::Assist);
+        h.model = named.into();
+        send(&mut c, Message::Hello(h)).await;
+        let e = expect_error(&mut c, 3, true).await;
+        assert!(
+            e.message.contains("NaN or infinity"),
+            "{named:?}: {}",
+            e.message
+        );
+        expect_closed(&mut c).await;
+    }
+    assert!(
+        !fx.data.join("p1").exists() || files_under(&fx.data.join("p1")).is_empty(),
+        "no recording for a refused session"
+    );
+    let sts = states(8, |_| 0);
+    let replies = exchange(&mut other, &sts).await;
+    let p = decision(&replies[7]).p_assist;
+    assert!(
+        (p - fx.reference(&sts, 7).unwrap()).abs() < 1e-4,
+        "p2 still served: {p}"
+    );
+    srv.shutdown().await;
+}
+
+#[tokio::test]
 async fn model_selection_current_named_and_missing_default() {
     let fx = fixture();
     // p1 has a current model v2 with different weights; p2 falls back to the default.

@@ -287,6 +287,17 @@ pub enum ModelError {
         /// What is wrong.
         reason: String,
     },
+    /// A weight tensor holds NaN or an infinity, so every output would be NaN.
+    #[error(
+        "{}: weight tensor `{tensor}` contains NaN or infinity; the model cannot decide (retrain it)",
+        path.display()
+    )]
+    NonFinite {
+        /// The model file.
+        path: PathBuf,
+        /// `w`, `r`, `b`, `w_out` or `b_out` (the iART names of the ONNX `W`, `R`, `B`, `W_out`, `b_out`).
+        tensor: &'static str,
+    },
     /// Weights or metadata handed to the writer are inconsistent.
     #[error("refusing to write model {}: {reason}", path.display())]
     Invalid {

@@ -118,21 +118,10 @@ fn build(path: &Path, weights: &LstmWeights, meta: &ModelMeta) -> Result<Vec<u8>
             weights.hidden, meta.hidden
         )));
     }
-    if let Some((name, _)) = [
-        ("w", &weights.w),
-        ("r", &weights.r),
-        ("b", &weights.b),
-        ("w_out", &weights.w_out),
-    ]
-    .into_iter()
-    .find(|(_, v)| v.iter().any(|x| !x.is_finite()))
-    {
+    if let Some(name) = non_finite_tensor(weights) {
         return Err(invalid(format!(
             "weights.{name} contains a non-finite value"
         )));
-    }
-    if !weights.b_out.is_finite() {
-        return Err(invalid("weights.b_out is not finite".into()));
     }
     let props = meta_props(meta).map_err(|e| invalid(e.to_string()))?;
     // Round-trip through the parser so the writer can never emit a file the reader refuses.
@@ -300,6 +289,21 @@ fn graph(weights: &LstmWeights, meta: &ModelMeta) -> GraphProto {
     }
 }
 
+/// The first weight tensor (`w`, `r`, `b`, `w_out`, `b_out`) holding a NaN or an infinity: the writer
+/// and the reader both refuse such weights, since every output of the model would be NaN.
+fn non_finite_tensor(weights: &LstmWeights) -> Option<&'static str> {
+    [
+        ("w", weights.w.as_slice()),
+        ("r", &weights.r),
+        ("b", &weights.b),
+        ("w_out", &weights.w_out),
+        ("b_out", std::slice::from_ref(&weights.b_out)),
+    ]
+    .into_iter()
+    .find(|(_, v)| v.iter().any(|x| !x.is_finite()))
+    .map(|(name, _)| name)
+}
+
 // ---------------------------------------------------------------------------------------------
 // Reading
 
@@ -341,6 +345,12 @@ pub(crate) fn parse(
         .as_ref()
         .ok_or_else(|| graph_err("file has no graph".into()))?;
     let weights = check_graph(graph, &meta).map_err(graph_err)?;
+    if let Some(tensor) = non_finite_tensor(&weights) {
+        return Err(ModelError::NonFinite {
+            path: path.to_path_buf(),
+            tensor,
+        });
+    }
     Ok((proto, meta, weights))
 }
 
