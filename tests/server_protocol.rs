@@ -11,7 +11,7 @@ use std::time::Duration;
 use iart::model::{load_policy, Backend, ModelError, ModelMeta, Policy};
 use iart::recording::{read_file, sidecar_path, Sidecar};
 use iart::server::models::{ModelCache, Resolved};
-use iart_protocol::{Message, Mode, State, VERSION};
+use iart_protocol::{Message, Mode, State, Welcome, VERSION};
 use server_util::*;
 use tokio::io::AsyncWriteExt;
 
@@ -817,5 +817,126 @@ async fn concurrent_sessions_are_batched_and_each_matches_the_reference() {
     for t in tasks {
         t.await.unwrap();
     }
+    srv.shutdown().await;
+}
+
+/// Opens a demonstrate session for `patient` on a socket with a 1 KiB receive buffer, then writes
+/// STATEs as fast as the socket takes them and never reads: every STATE after the first repeats its
+/// seq, so each is answered at once with a non-fatal ERROR 6 (no inference) and the replies pile up.
+/// Resolves when the server closes the connection (a write fails) or after `give_up`.
+async fn never_read(
+    addr: std::net::SocketAddr,
+    patient: &str,
+    give_up: Duration,
+) -> (Welcome, Option<Duration>) {
+    let sock = tokio::net::TcpSocket::new_v4().unwrap();
+    sock.set_recv_buffer_size(1024).unwrap();
+    let mut c = tokio_util::codec::Framed::new(
+        sock.connect(addr).await.unwrap(),
+        iart_protocol::IartCodec::new(),
+    );
+    send(&mut c, Message::Hello(hello(patient, Mode::Demonstrate))).await;
+    let Message::Welcome(w) = recv(&mut c).await else {
+        panic!("no WELCOME")
+    };
+    let t0 = std::time::Instant::now();
+    loop {
+        let left = give_up.saturating_sub(t0.elapsed());
+        if left.is_zero() {
+            return (w, None);
+        }
+        match tokio::time::timeout(
+            left,
+            futures::SinkExt::send(&mut c, Message::State(st(0, 0))),
+        )
+        .await
+        {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => return (w, Some(t0.elapsed())),
+            Err(_) => return (w, None),
+        }
+    }
+}
+
+#[tokio::test]
+async fn a_peer_that_never_reads_is_closed_and_its_recording_ends_idle() {
+    let fx = fixture();
+    let mut cfg = fx.config();
+    cfg.idle_timeout = Duration::from_millis(500);
+    let srv = start(cfg).await;
+    let (w, closed) = never_read(srv.addr, "stuck", Duration::from_secs(20)).await;
+    assert!(closed.is_some(), "the connection was still open after 20 s");
+    let side = fx.data.join(format!("stuck/{}.json", w.session));
+    assert!(
+        eventually(|| std::fs::read_to_string(&side).is_ok_and(|t| t.contains("\"idle\""))).await,
+        "sidecar says idle: {:?}",
+        std::fs::read_to_string(&side)
+    );
+    // The slot is free again: other sessions are served.
+    let (mut c, _) = open(srv.addr, "p2", Mode::Demonstrate).await;
+    assert_eq!(exchange(&mut c, &states(3, |_| 0)).await.len(), 3);
+    srv.shutdown().await;
+}
+
+#[tokio::test]
+async fn shutdown_finishes_while_a_peer_never_reads() {
+    let fx = fixture();
+    let mut cfg = fx.config();
+    cfg.idle_timeout = Duration::from_secs(60);
+    let srv = start(cfg).await;
+    let addr = srv.addr;
+    let stuck =
+        tokio::spawn(async move { never_read(addr, "stuck", Duration::from_secs(30)).await });
+    // Let its socket fill up, then shut down: `shutdown` panics if the server takes over 10 s.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    srv.shutdown().await;
+    let (w, closed) = stuck.await.unwrap();
+    assert!(
+        closed.is_some(),
+        "the stuck peer was closed by the shutdown"
+    );
+    let side = fx.data.join(format!("stuck/{}.json", w.session));
+    assert!(std::fs::read_to_string(&side)
+        .unwrap()
+        .contains("\"shutdown\""));
+}
+
+#[tokio::test]
+async fn pings_before_hello_do_not_hold_a_connection_past_the_hello_deadline() {
+    let fx = fixture();
+    let mut cfg = fx.config();
+    cfg.idle_timeout = Duration::from_secs(5);
+    cfg.hello_timeout = Duration::from_millis(400);
+    let srv = start(cfg).await;
+    let mut c = connect(srv.addr).await;
+    let t0 = std::time::Instant::now();
+    let mut nonce = 0;
+    let closed_after = loop {
+        nonce += 1;
+        if futures::SinkExt::send(&mut c, Message::Ping { nonce })
+            .await
+            .is_err()
+        {
+            break t0.elapsed();
+        }
+        match recv_opt(&mut c).await {
+            Some(Message::Pong { nonce: n }) => assert_eq!(n, nonce),
+            Some(other) => panic!("expected PONG, got {other}"),
+            None => break t0.elapsed(),
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(3),
+            "PINGs kept the connection open"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert!(
+        closed_after >= Duration::from_millis(350),
+        "{closed_after:?}"
+    );
+    // HELLO within the deadline opens a session that then lives by the idle timeout.
+    let (mut c, _) = open(srv.addr, "p1", Mode::Demonstrate).await;
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    assert_eq!(exchange(&mut c, &states(2, |_| 0)).await.len(), 2);
     srv.shutdown().await;
 }

@@ -60,6 +60,9 @@ pub struct ServeArgs {
     /// Close a peer that sends nothing for this long (seconds; also `500ms`, `10s`).
     #[arg(long, default_value = "10s", value_parser = parse_duration)]
     pub idle_timeout: Duration,
+    /// Close a connection that has not sent HELLO this long after connecting (PING does not count).
+    #[arg(long, default_value = "5s", value_parser = parse_duration)]
+    pub hello_timeout: Duration,
     /// Inference backend: tract (built in) or ort (needs --features ort and ORT_DYLIB_PATH).
     #[arg(long, default_value = "tract")]
     pub backend: Backend,
@@ -89,6 +92,7 @@ impl ServeArgs {
             token: self.token.clone().filter(|t| !t.is_empty()),
             max_sessions: self.max_sessions,
             idle_timeout: self.idle_timeout,
+            hello_timeout: self.hello_timeout,
             backend: self.backend,
             max_batch: self.max_batch,
             inference_threads: self.inference_threads,

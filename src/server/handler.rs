@@ -27,6 +27,37 @@ use crate::recording::{Row, Sidecar};
 
 /// How long a closing connection waits for the peer to close after our last frame.
 const LINGER: Duration = Duration::from_millis(500);
+/// Deadline of the one ERROR 7 frame sent to a connection beyond the session limit.
+const REFUSAL_SEND: Duration = Duration::from_secs(1);
+
+/// Why a bounded send did not complete.
+enum SendStop {
+    /// The socket failed or the peer went away.
+    Lost,
+    /// The peer did not take the frame within the deadline (it stopped reading).
+    Stuck,
+    /// The server is shutting down.
+    Shutdown,
+}
+
+/// Sends `msg` unless the peer takes longer than `limit` to accept it, or the server shuts down first: a
+/// peer that stops reading cannot hold its connection, its session slot or a shutdown.
+async fn send_bounded(
+    framed: &mut Framed<TcpStream, IartCodec>,
+    msg: Message,
+    limit: Duration,
+    shutdown: &mut broadcast::Receiver<()>,
+) -> Result<(), SendStop> {
+    tokio::select! {
+        biased;
+        _ = shutdown.recv() => Err(SendStop::Shutdown),
+        r = time::timeout(limit, framed.send(msg)) => match r {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(_)) => Err(SendStop::Lost),
+            Err(_) => Err(SendStop::Stuck),
+        },
+    }
+}
 
 /// Why a connection ended; the sidecar's `ended`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -99,7 +130,7 @@ pub(crate) async fn refuse_busy(socket: TcpStream, max: usize) {
         0,
         format!("server busy: {max} sessions open (the server's limit)"),
     );
-    if framed.send(Message::Error(msg)).await.is_ok() {
+    if let Ok(Ok(())) = time::timeout(REFUSAL_SEND, framed.send(Message::Error(msg))).await {
         linger_close(framed, true).await;
     }
 }
@@ -131,8 +162,11 @@ pub(crate) async fn serve(
 ) {
     let cfg = &shared.config;
     let mut framed = Framed::new(socket, IartCodec::new());
-    let idle = time::sleep(cfg.idle_timeout);
+    // Until HELLO opens a session the deadline is fixed (nothing before HELLO, PING included, extends
+    // it), so connections that never authenticate cannot hold the slots.
+    let idle = time::sleep(cfg.idle_timeout.min(cfg.hello_timeout));
     tokio::pin!(idle);
+    let limit = cfg.idle_timeout;
     let mut tick = time::interval_at(
         time::Instant::now() + cfg.flush_interval,
         cfg.flush_interval,
@@ -166,6 +200,7 @@ pub(crate) async fn serve(
                     if let Err(e) = rec.flush() {
                         break fatal(
                             &mut framed,
+                            limit,
                             ErrorCode::Storage,
                             0,
                             format!("recording failed: {e}"),
@@ -178,7 +213,7 @@ pub(crate) async fn serve(
             Event::BadFrame(e) => match e.to_error_msg() {
                 Some(m) => {
                     warn!(%peer, "malformed input: {e}");
-                    let _ = framed.send(Message::Error(m)).await;
+                    let _ = time::timeout(limit, framed.send(Message::Error(m))).await;
                     break End::Error;
                 }
                 None => {
@@ -187,13 +222,13 @@ pub(crate) async fn serve(
                 }
             },
         };
-        idle.as_mut().reset(time::Instant::now() + cfg.idle_timeout);
-        let sent = match msg {
-            Message::Ping { nonce } => framed.send(Message::Pong { nonce }).await,
+        let reply = match msg {
+            Message::Ping { nonce } => Message::Pong { nonce },
             Message::Hello(h) => {
                 if active.is_some() {
                     break fatal(
                         &mut framed,
+                        limit,
                         ErrorCode::Version,
                         0,
                         "HELLO repeated: a session is already open",
@@ -203,24 +238,31 @@ pub(crate) async fn serve(
                 match open(&shared, peer, &h).await {
                     Ok((a, welcome)) => {
                         active = Some(a);
-                        framed.send(Message::Welcome(welcome)).await
+                        Message::Welcome(welcome)
                     }
                     Err((code, text)) => {
                         warn!(%peer, patient = %h.patient, code = code.code(), "HELLO refused: {text}");
-                        break fatal(&mut framed, code, 0, text).await;
+                        break fatal(&mut framed, limit, code, 0, text).await;
                     }
                 }
             }
             Message::State(s) => {
                 let Some(a) = active.as_mut() else {
-                    break fatal(&mut framed, ErrorCode::Version, s.seq, "STATE before HELLO")
-                        .await;
+                    break fatal(
+                        &mut framed,
+                        limit,
+                        ErrorCode::Version,
+                        s.seq,
+                        "STATE before HELLO",
+                    )
+                    .await;
                 };
                 match on_state(a, &s).await {
-                    Ok(reply) => framed.send(reply).await,
+                    Ok(reply) => reply,
                     Err(e) => {
                         break fatal(
                             &mut framed,
+                            limit,
                             ErrorCode::Storage,
                             s.seq,
                             format!("recording failed: {e}"),
@@ -231,7 +273,14 @@ pub(crate) async fn serve(
             }
             Message::Bye => {
                 let Some(a) = active.as_mut() else {
-                    break fatal(&mut framed, ErrorCode::Version, 0, "BYE before HELLO").await;
+                    break fatal(
+                        &mut framed,
+                        limit,
+                        ErrorCode::Version,
+                        0,
+                        "BYE before HELLO",
+                    )
+                    .await;
                 };
                 let samples = a.rec.as_ref().map_or(0, |r| r.samples());
                 let relative = a
@@ -245,14 +294,22 @@ pub(crate) async fn serve(
                             samples: samples.min(u32::MAX as u64) as u32,
                             recording: relative,
                         };
-                        if framed.send(Message::ByeAck(ack)).await.is_ok() {
+                        let ack = Message::ByeAck(ack);
+                        if send_bounded(&mut framed, ack, limit, &mut shutdown)
+                            .await
+                            .is_ok()
+                        {
                             linger_close(framed, true).await;
                         }
                     }
                     Err(e) => {
                         let m =
                             ErrorMsg::new(ErrorCode::Storage, 0, format!("recording failed: {e}"));
-                        if framed.send(Message::Error(m)).await.is_ok() {
+                        let m = Message::Error(m);
+                        if send_bounded(&mut framed, m, limit, &mut shutdown)
+                            .await
+                            .is_ok()
+                        {
                             linger_close(framed, true).await;
                         }
                     }
@@ -264,12 +321,24 @@ pub(crate) async fn serve(
                     "{} is not a message the assist server accepts",
                     other.name()
                 );
-                break fatal(&mut framed, ErrorCode::Malformed, 0, text).await;
+                break fatal(&mut framed, limit, ErrorCode::Malformed, 0, text).await;
             }
         };
-        if let Err(e) = sent {
-            debug!(%peer, "write failed: {e}");
-            break End::Disconnect;
+        // Any frame of an open session is activity; before HELLO nothing is.
+        if active.is_some() {
+            idle.as_mut().reset(time::Instant::now() + cfg.idle_timeout);
+        }
+        match send_bounded(&mut framed, reply, limit, &mut shutdown).await {
+            Ok(()) => {}
+            Err(SendStop::Lost) => {
+                debug!(%peer, "write failed");
+                break End::Disconnect;
+            }
+            Err(SendStop::Stuck) => {
+                debug!(%peer, "peer stopped reading: closed after {limit:?}");
+                break End::Idle;
+            }
+            Err(SendStop::Shutdown) => break End::Shutdown,
         }
     };
 
@@ -285,16 +354,17 @@ pub(crate) async fn serve(
     }
 }
 
-/// Sends a fatal ERROR; the caller then ends the connection.
+/// Sends a fatal ERROR (given up after `limit` if the peer does not read); the caller then ends the
+/// connection.
 async fn fatal(
     framed: &mut Framed<TcpStream, IartCodec>,
+    limit: Duration,
     code: ErrorCode,
     seq: u32,
     text: impl Into<String>,
 ) -> End {
-    let _ = framed
-        .send(Message::Error(ErrorMsg::new(code, seq, text)))
-        .await;
+    let msg = Message::Error(ErrorMsg::new(code, seq, text));
+    let _ = time::timeout(limit, framed.send(msg)).await;
     End::Error
 }
 

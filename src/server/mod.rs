@@ -24,8 +24,12 @@
 //!   ERROR 7 at once, without waiting for its HELLO.
 //! - After every fatal ERROR (and after BYE_ACK) the server half-closes the socket and discards input until
 //!   the peer closes (at most 500 ms), so the peer reads the ERROR instead of a connection reset.
-//! - Idle timeout: any frame resets it; on expiry the connection is closed silently (sidecar `ended:
-//!   "idle"`). A STATE already being scored is always answered before shutdown or idle close.
+//! - Idle timeout: any frame of an open session resets it; on expiry the connection is closed silently
+//!   (sidecar `ended: "idle"`). Every frame the server sends has the same deadline: a peer that stops
+//!   reading is closed when its socket stays full that long, and its recording ends `idle` too. A STATE
+//!   already being scored is answered before shutdown or idle close whenever the peer still reads.
+//! - HELLO deadline (`--hello-timeout`, 5 s): a connection without a session is closed that long after
+//!   it was accepted; PINGs before HELLO are answered but do not extend it.
 //! - A STATE answered with ERROR 8 (model failure) is still valid data: it stays in the window and is
 //!   recorded with `p_assist = NaN` and the decision the mode gives without a model (therapist key,
 //!   override, or warm-up). A STATE answered with ERROR 5/6 is neither windowed nor recorded. Both are
@@ -43,7 +47,7 @@
 //! # `iart serve`
 //! ```text
 //! iart serve [--addr 127.0.0.1:5555] [--models models/] [--data data/] [--token SECRET]
-//!            [--max-sessions 1024] [--idle-timeout 10s] [--backend tract|ort]
+//!            [--max-sessions 1024] [--idle-timeout 10s] [--hello-timeout 5s] [--backend tract|ort]
 //!            [--max-batch 64] [--inference-threads 1] [--threads 0]
 //! ```
 //! `--idle-timeout` takes seconds (`10`, `10s`) or milliseconds (`500ms`); `--threads 0` = one tokio
@@ -81,8 +85,12 @@ pub struct ServerConfig {
     pub token: Option<String>,
     /// Most connections served at once; one more gets ERROR 7.
     pub max_sessions: usize,
-    /// A peer silent for this long is closed.
+    /// A peer silent for this long is closed, and so is one that takes longer than this to accept a
+    /// frame the server sends (it stopped reading).
     pub idle_timeout: Duration,
+    /// A connection that has not opened a session with HELLO this long after it was accepted is closed
+    /// (PING does not extend it).
+    pub hello_timeout: Duration,
     /// Inference engine for every model.
     pub backend: Backend,
     /// How often buffered recording rows are written out.
@@ -101,6 +109,7 @@ impl Default for ServerConfig {
             token: None,
             max_sessions: 1024,
             idle_timeout: Duration::from_secs(10),
+            hello_timeout: Duration::from_secs(5),
             backend: Backend::Tract,
             flush_interval: Duration::from_secs(1),
             max_batch: 64,
