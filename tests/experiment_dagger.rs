@@ -1,5 +1,5 @@
 //! `iart experiment dagger` end to end on a short run: the JSON keys the issue names, the registry it
-//! leaves (v1 trained, v2 retrained and current), the recordings, the report and the box plot.
+//! leaves (v1 trained, v2 and v3 retrained from scratch as committees, v3 current), the recordings, the report and the box plot.
 
 use iart::experiments::dagger::{run, DaggerArgs};
 
@@ -15,9 +15,10 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
         demo_seconds: 20.0,
         dagger_seconds: 12.0,
         test_seconds: 30.0,
-        epochs: 20,
+        preset: iart::train::Preset::Generalise,
+        epochs: Some(20),
         retrain_epochs: Some(3),
-        fresh: false,
+        warm_start: false,
         iterations: 2,
         beta: 20.0,
         override_on_mm: 12.0,
@@ -28,7 +29,7 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
         no_override_remember: false,
         no_augment_rotation: false,
         ideal_force: false,
-        hidden: 4,
+        hidden: Some(4),
         threads: Some(1),
         no_plots: false,
     };
@@ -49,6 +50,14 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
         format!("v{}.onnx\n", a.iterations + 1),
         "v1, then one version per DAgger iteration, the last promoted"
     );
+    // Each retrain trains the preset's committee afresh on the demonstration and every override so far.
+    let (_, meta) = iart::model::read_weights(&out.join("models/sim-dagger/v3.onnx")).unwrap();
+    assert!(
+        meta.provenance["members"].as_u64().unwrap() > 1,
+        "{:?}",
+        meta.provenance
+    );
+    assert_eq!(v["retrain"]["warm_start"], false);
     assert_eq!(
         v["retrain"]["iterations"].as_array().map(Vec::len),
         Some(a.iterations)

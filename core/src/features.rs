@@ -29,6 +29,10 @@ pub const DEFAULT_RC_H_MM: f64 = 5.0;
 pub const COLLINEAR_TOL: f64 = 1e-9;
 /// Names of the local-state features, in wire order.
 pub const FEATURE_NAMES: [&str; 7] = ["ex", "ey", "ez", "e", "rc", "v", "is_track"];
+/// Index of `e`, the error's magnitude, in the feature vector.
+pub const E_INDEX: usize = 3;
+/// Index of `v`, the cursor's speed, in the feature vector.
+pub const V_INDEX: usize = 5;
 /// Index of `is_track` (1 tracking, 0 returning) in the feature vector.
 pub const IS_TRACK: usize = 6;
 

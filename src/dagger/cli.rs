@@ -1,11 +1,12 @@
-//! `iart retrain --patient P [--beta 20] [--warm-start] [--data DIR] [--models DIR] [--epochs N]`.
+//! `iart retrain --patient P [--beta 20] [--warm-start] [--preset generalise|paper] [--data DIR]
+//! [--models DIR] [--epochs N]`.
 
 use std::path::PathBuf;
 
 use clap::Args;
 
-use super::{retrain, RetrainConfig, DEFAULT_BETA, DEFAULT_REACTION_S, FRESH_EPOCHS, WARM_EPOCHS};
-use crate::train::TrainConfig;
+use super::{retrain, RetrainConfig, DEFAULT_BETA, DEFAULT_REACTION_S, WARM_EPOCHS};
+use crate::train::{Preset, TrainConfig};
 
 /// Flags of `iart retrain`.
 #[derive(Args, Debug, Clone)]
@@ -29,18 +30,23 @@ pub struct RetrainArgs {
     /// The models directory.
     #[arg(long, default_value = "models")]
     pub models: PathBuf,
-    /// Epochs (default: 12 with --warm-start, 400 from scratch).
+    /// Training settings, as `iart train --preset`: `generalise` (the default) or `paper`. From scratch
+    /// the preset's model is trained (a committee for `generalise`); a warm start keeps the model's size
+    /// and inputs and takes the preset's learning rate and batch.
+    #[arg(long, value_enum, default_value = "generalise")]
+    pub preset: Preset,
+    /// Epochs (default: 12 with --warm-start, else the preset's: generalise 150, stopped early; paper 400).
     #[arg(long)]
     pub epochs: Option<usize>,
-    /// LSTM units when training from scratch.
-    #[arg(long, default_value_t = 100)]
-    pub hidden: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-3)]
-    pub lr: f32,
-    /// Windows per Adam step.
-    #[arg(long, default_value_t = 32)]
-    pub batch: usize,
+    /// LSTM units when training from scratch, per committee member (default: the preset's).
+    #[arg(long)]
+    pub hidden: Option<usize>,
+    /// Adam learning rate (default: the preset's).
+    #[arg(long)]
+    pub lr: Option<f32>,
+    /// Windows per Adam step (default: the preset's, 32).
+    #[arg(long)]
+    pub batch: Option<usize>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -58,7 +64,7 @@ pub struct RetrainArgs {
 impl RetrainArgs {
     /// The library settings of these flags.
     pub fn config(&self) -> RetrainConfig {
-        let d = TrainConfig::default();
+        let d = self.preset.config();
         RetrainConfig {
             patient: self.patient.clone(),
             data_dir: self.data.clone(),
@@ -70,11 +76,11 @@ impl RetrainArgs {
                 epochs: self.epochs.unwrap_or(if self.warm_start {
                     WARM_EPOCHS
                 } else {
-                    FRESH_EPOCHS
+                    d.epochs
                 }),
-                batch: self.batch,
-                hidden: self.hidden,
-                lr: self.lr,
+                batch: self.batch.unwrap_or(d.batch),
+                hidden: self.hidden.unwrap_or(d.hidden),
+                lr: self.lr.unwrap_or(d.lr),
                 threads: self.threads.unwrap_or(d.threads),
                 seed: self.seed,
                 ..d

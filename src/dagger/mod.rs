@@ -30,7 +30,9 @@
 //!   batch*; with one batch per epoch this is exactly the global weighted MSE (tested).
 //! - **Warm start** (`--warm-start`): fine-tune the patient's current model (`models/<patient>/current`, else
 //!   the shipped `models/default.onnx`, which is what the server used) keeping its normalisation and size,
-//!   for fewer epochs ([`WARM_EPOCHS`] by default); otherwise fresh weights for [`FRESH_EPOCHS`].
+//!   for fewer epochs ([`WARM_EPOCHS`] by default); otherwise the configured model from fresh weights
+//!   (`iart retrain --preset`, as `iart train`'s: by default a committee, one member per fold of the
+//!   demonstration's and the dagger sessions' trials).
 //! - **Evaluation**: the new model, loaded through the real backend (tract), is scored on the χ windows
 //!   and on the χ_o windows; both go into the registry entry (`iart models show`).
 
@@ -57,8 +59,6 @@ pub const DEFAULT_BETA: f32 = 20.0;
 pub const DEFAULT_REACTION_S: f64 = 0.3;
 /// Default epochs of a warm-start fine-tune.
 pub const WARM_EPOCHS: usize = 12;
-/// Default epochs from scratch (the paper).
-pub const FRESH_EPOCHS: usize = 400;
 /// Window when training from scratch (the paper: 1 s at 30 Hz).
 pub const WINDOW: usize = 30;
 

@@ -12,8 +12,7 @@ use serde::Serialize;
 use crate::model::{N_FEATURES, RC_INDEX};
 use crate::train::Normalizer;
 
-/// Index of the error magnitude `e` in a sample.
-pub const E_INDEX: usize = 3;
+pub use iart_core::features::E_INDEX;
 
 /// Assist when `e > theta`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -205,7 +204,11 @@ impl Logistic {
 }
 
 /// Features of [`WindowLogistic`] at every lag of the window: `e`, `v`, `is_track`.
-pub const WINDOW_FEATURES: [usize; 3] = [E_INDEX, 5, iart_core::features::IS_TRACK];
+pub const WINDOW_FEATURES: [usize; 3] = [
+    E_INDEX,
+    iart_core::features::V_INDEX,
+    iart_core::features::IS_TRACK,
+];
 
 /// `P(assist) = σ(w · standardise(window of e, v, is_track) + b)`, assist when P > 0.5: a linear model of
 /// the same second of history the LSTM sees, without the curve-specific features.

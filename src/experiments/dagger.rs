@@ -33,6 +33,13 @@
 //!   first.
 //! - **Reaction time in the retrain**: `iart retrain --reaction-s` is the override delay, so the model's
 //!   decision over the reaction time before each press counts as overridden too.
+//! - **Training** (`--preset`, `--warm-start`): v1 and every retrain use `iart train`'s default preset
+//!   (a committee of small LSTMs on e, v and is_track), and each retrain trains afresh on the
+//!   demonstration plus every override so far, as `iart retrain` does without `--warm-start`. A
+//!   warm-started committee kept assisting returns on 4 of seeds 1–10 (8.6–14.3 % of returning time): the
+//!   patient, holding the off key from the start of each return, never shows it an assisted return
+//!   labelled "off", and fine-tuning for 12 epochs moves a model that learned the demonstration's
+//!   assisted returns too little. `--preset paper --warm-start --iterations 2` is the previous setting.
 //! - **Rotation augmentation** (`--no-augment-rotation`): on, as in the imitation experiment. Without it
 //!   the model fits the demonstration's assisted returns ("on") and the overridden ones ("off") apart
 //!   by details of the error vector, and a return it starts assisting looks like a demonstrated one to
@@ -103,19 +110,26 @@ pub struct DaggerArgs {
     /// Test session length (s): long enough for some 40 assistance episodes per policy.
     #[arg(long, default_value_t = 180.0)]
     pub test_seconds: f64,
-    /// Epochs of the initial training.
-    #[arg(long, default_value_t = 60)]
-    pub epochs: usize,
+    /// Training preset of v1 and of each retrain (as `iart train --preset`): `generalise` (the
+    /// default) or `paper`.
+    #[arg(long, value_enum, default_value = "generalise")]
+    pub preset: train::Preset,
+    /// Epochs of the initial training (default: the preset's; the paper preset here: 60).
+    #[arg(long)]
+    pub epochs: Option<usize>,
     /// Epochs of the retraining (default: `iart retrain`'s default for the mode).
     #[arg(long)]
     pub retrain_epochs: Option<usize>,
-    /// Retrain from scratch instead of warm-starting from the current model.
+    /// Fine-tune the current model at each retrain (`iart retrain --warm-start`) instead of training
+    /// the preset's model from scratch on the demonstration plus every override so far.
     #[arg(long)]
-    pub fresh: bool,
+    pub warm_start: bool,
     /// DAgger iterations (session with the current model, then retrain), as in Ross et al.'s DAgger:
     /// one round corrects what the model did in the first session, the next what the corrected model
-    /// then does.
-    #[arg(long, default_value_t = 2)]
+    /// then does. Three: after two, a model that stopped assisting returns could also have stopped
+    /// assisting large errors (seed 9: 21 of 1,198 tracking rows above the patient's 12 mm assisted),
+    /// and only a third session shows it that.
+    #[arg(long, default_value_t = 3)]
     pub iterations: usize,
     /// β.
     #[arg(long, default_value_t = dagger::DEFAULT_BETA)]
@@ -149,9 +163,9 @@ pub struct DaggerArgs {
     /// bridge's shaping (100 ms gain ramp, 0.88 N clamp, 20 N/s rate limit).
     #[arg(long)]
     pub ideal_force: bool,
-    /// LSTM units.
-    #[arg(long, default_value_t = 100)]
-    pub hidden: usize,
+    /// LSTM units, per committee member (default: the preset's).
+    #[arg(long)]
+    pub hidden: Option<usize>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -344,8 +358,14 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
     std::fs::create_dir_all(&pdir).with_context(|| format!("creating {}", pdir.display()))?;
     let cs = CurveSpec::named(&a.curve);
     let curve = sim_cli::load_curve(&cs)?;
-    let d = TrainConfig::default();
+    let d = a.preset.config();
     let threads = a.threads.unwrap_or(d.threads);
+    // The paper preset's 400 epochs overfit one 120 s demonstration; this experiment ran it at 60.
+    let epochs = a.epochs.unwrap_or(match a.preset {
+        train::Preset::Paper => 60,
+        train::Preset::Generalise => d.epochs,
+    });
+    let hidden = a.hidden.unwrap_or(d.hidden);
     let limits = (!a.ideal_force).then(ForceLimits::default);
 
     // 1. Demonstration by the too-often therapist, assisting while returning too.
@@ -369,8 +389,8 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
     // 2. The initial model, registered and promoted as v1.
     let ds = train::load_files(std::slice::from_ref(&demo_path), dagger::WINDOW)?;
     let tcfg = TrainConfig {
-        epochs: a.epochs,
-        hidden: a.hidden,
+        epochs,
+        hidden,
         threads,
         seed: a.seed,
         augment_rotation: !a.no_augment_rotation,
@@ -389,7 +409,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         &out.meta,
         "train",
         None,
-        json!({"epochs": a.epochs, "data": "demo-1.csv"}),
+        json!({"epochs": epochs, "data": "demo-1.csv"}),
     )?;
     reg.promote(v1.version)?;
     let v1_path = reg.path_of(&v1.file);
@@ -456,15 +476,15 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
             data_dir: data.clone(),
             models_dir: models.clone(),
             beta: a.beta,
-            warm_start: !a.fresh,
+            warm_start: a.warm_start,
             reaction_s: a.override_delay_s,
             train: TrainConfig {
-                epochs: a.retrain_epochs.unwrap_or(if a.fresh {
-                    a.epochs
-                } else {
+                epochs: a.retrain_epochs.unwrap_or(if a.warm_start {
                     dagger::WARM_EPOCHS
+                } else {
+                    epochs
                 }),
-                hidden: a.hidden,
+                hidden,
                 threads,
                 seed: a.seed + it as u64,
                 augment_rotation: !a.no_augment_rotation,
@@ -557,7 +577,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         overrides,
         overrides_returning,
         retrain: json!({
-            "file": rt.entry.file, "warm_start": !a.fresh, "beta": a.beta, "epochs": rt.epochs,
+            "file": rt.entry.file, "warm_start": a.warm_start, "beta": a.beta, "epochs": rt.epochs,
             "demo_windows": rt.demo_windows, "override_windows": rt.override_windows,
             "total_seconds": rt.total_seconds, "train_seconds": rt.train_seconds, "threads": threads,
             "iterations": rounds,
@@ -565,8 +585,8 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
         paper: PAPER,
         settings: json!({
             "seed": a.seed, "subject": a.subject, "curve": cs.label(), "demo_seconds": a.demo_seconds,
-            "dagger_seconds": a.dagger_seconds, "iterations": a.iterations, "test_seconds": a.test_seconds, "epochs": a.epochs,
-            "hidden": a.hidden, "override_rule": rule, "override_remembered": !a.no_override_remember, "force_limits": limits,
+            "dagger_seconds": a.dagger_seconds, "iterations": a.iterations, "test_seconds": a.test_seconds, "epochs": epochs,
+            "preset": a.preset, "hidden": hidden, "override_rule": rule, "override_remembered": !a.no_override_remember, "force_limits": limits,
             "augment_rotation": !a.no_augment_rotation, "therapist": "too-often (assisting while returning)",
         }),
     };

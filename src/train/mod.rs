@@ -389,13 +389,15 @@ pub fn train_with_progress(
         let trials = committee::trial_ids(&ds.windows, ds.window, &per_recording);
         let (fold_of, k) = committee::trial_folds(&trials, cfg.members);
         let n_trials = trials.last().map_or(0, |t| t + 1);
-        let mut members = Vec::with_capacity(k);
-        let mut first_report = None;
-        let mut member_epochs = Vec::with_capacity(k);
-        let mut oof = vec![f32::NAN; ds.len()];
-        for f in 0..k {
-            // One member per fold: trained on the other folds' trials, stopped on its own. With one
-            // trial only (k = 1) the member trains on everything and nothing is held out.
+        // One member per fold: trained on the other folds' trials, stopped on its own. With one trial
+        // only (k = 1) the member trains on everything and nothing is held out. The members train side
+        // by side, one worker each (a 16-unit LSTM gains less from splitting a batch than from running
+        // alone), so a member's weights do not depend on which worker ran it.
+        let member_settings = fit::FitSettings {
+            threads: (cfg.threads / k).max(1),
+            ..settings
+        };
+        let train_member = |f: usize, progress: &mut dyn FnMut(&EpochStats)| {
             let (train_idx, val_idx): (Vec<usize>, Vec<usize>) = if k > 1 {
                 (0..ds.len()).partition(|&i| fold_of[i] != f)
             } else {
@@ -412,15 +414,44 @@ pub fn train_with_progress(
                 val: &val_idx,
                 rotate_seed: rotate_seed(seed),
             };
-            let mut quiet = |_: &EpochStats| {};
-            let r = fit::fit(
-                &mut p,
-                &fd,
-                &settings,
-                &mut mrng,
-                if f == 0 { &mut *progress } else { &mut quiet },
-            );
-            for (&i, pi) in val_idx.iter().zip(forward_windows(&p, dims, &x, &val_idx)) {
+            let r = fit::fit(&mut p, &fd, &member_settings, &mut mrng, progress);
+            let oof = forward_windows(&p, dims, &x, &val_idx);
+            (p, r, val_idx, oof)
+        };
+        type Trained = (usize, (Vec<f32>, fit::FitReport, Vec<usize>, Vec<f32>));
+        let next = std::sync::atomic::AtomicUsize::new(1);
+        let drain = |out: &mut Vec<Trained>| loop {
+            let f = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if f >= k {
+                break;
+            }
+            out.push((f, train_member(f, &mut |_| {})));
+        };
+        let mut done = std::thread::scope(|scope| {
+            let handles: Vec<_> = (1..cfg.threads.min(k))
+                .map(|_| {
+                    scope.spawn(|| {
+                        let mut out = Vec::new();
+                        drain(&mut out);
+                        out
+                    })
+                })
+                .collect();
+            // This thread trains member 0, the one the progress callback follows, then helps.
+            let mut out = vec![(0, train_member(0, &mut *progress))];
+            drain(&mut out);
+            for h in handles {
+                out.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+            }
+            out
+        });
+        done.sort_by_key(|(f, _)| *f);
+        let mut members = Vec::with_capacity(k);
+        let mut first_report = None;
+        let mut member_epochs = Vec::with_capacity(k);
+        let mut oof = vec![f32::NAN; ds.len()];
+        for (_, (p, r, val_idx, scores)) in done {
+            for (&i, pi) in val_idx.iter().zip(scores) {
                 oof[i] = pi;
             }
             member_epochs.push(r.best_epoch.unwrap_or(r.epochs_run));
@@ -646,6 +677,28 @@ mod tests {
             ),
             "a committee holds out trials itself"
         );
+    }
+
+    #[test]
+    fn a_committee_trains_the_same_members_on_one_worker_as_on_two() {
+        let ds = toy_trials(400, 6, 13);
+        let cfg = TrainConfig {
+            members: 3,
+            inputs: Inputs::MAGNITUDES,
+            epochs: 6,
+            ..small_cfg()
+        };
+        let two = train(
+            &ds,
+            &TrainConfig {
+                threads: 2,
+                ..cfg.clone()
+            },
+        )
+        .unwrap();
+        let one = train(&ds, &TrainConfig { threads: 1, ..cfg }).unwrap();
+        assert_eq!(one.weights, two.weights);
+        assert_eq!(one.cv.unwrap().oof, two.cv.unwrap().oof);
     }
 
     #[test]
