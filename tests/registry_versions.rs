@@ -63,8 +63,8 @@ fn versions_are_numbered_and_current_is_what_the_server_resolves() {
     files.sort();
     assert_eq!(
         files,
-        vec!["current", "manifest.json", "v1.onnx", "v2.onnx"],
-        "no temporary files left"
+        vec![".lock", "current", "manifest.json", "v1.onnx", "v2.onnx"],
+        "no temporary files left (the writers' lock file stays)"
     );
 }
 
@@ -152,4 +152,62 @@ fn models_cli_lists_shows_promotes_and_rolls_back() {
     assert!(ok && out.contains("current → v1.onnx"), "{out}");
     let (ok, out) = run(&["promote", "9"]);
     assert!(!ok && out.contains("no model v9"), "{out}");
+}
+
+#[test]
+fn concurrent_registrations_and_promotions_all_land() {
+    use iart::harness::model_util::{random_meta, random_weights};
+    let dir = tempfile::tempdir().unwrap();
+    let models = dir.path().join("models");
+    let n = 6usize;
+    let barrier = std::sync::Barrier::new(n);
+    // n writers register at the same instant (as n `iart retrain`s would), then each promotes its own
+    // version and stores an evaluation with it.
+    let added: Vec<(u32, String)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..n)
+            .map(|i| {
+                let (models, barrier) = (&models, &barrier);
+                s.spawn(move || {
+                    let reg = Registry::open(models, "p1").unwrap();
+                    let (w, m) = (random_weights(8, i as u64), random_meta(8, 5, i as u64));
+                    barrier.wait();
+                    let e = reg
+                        .add(&w, &m, "train", None, serde_json::json!({ "writer": i }))
+                        .unwrap();
+                    reg.promote(e.version).unwrap();
+                    reg.set_evaluation(e.version, serde_json::json!({ "by": i }))
+                        .unwrap();
+                    (e.version, e.sha256)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let reg = Registry::open(&models, "p1").unwrap();
+    let m = reg.manifest().unwrap();
+    let mut versions: Vec<u32> = m.models.iter().map(|e| e.version).collect();
+    versions.sort();
+    assert_eq!(versions, (1..=n as u32).collect::<Vec<_>>(), "{m:?}");
+    for (v, sha) in &added {
+        let e = reg.entry(*v).unwrap();
+        assert_eq!(&e.sha256, sha);
+        assert!(e.evaluation.is_some(), "v{v}'s evaluation was kept");
+        let bytes = std::fs::read(reg.path_of(&e.file)).unwrap();
+        assert_eq!(
+            &hex_sha256(&bytes),
+            sha,
+            "v{v}'s file is the one registered"
+        );
+    }
+    assert_eq!(m.history.len(), n, "every promotion is in the history");
+    let current = reg.current().unwrap().unwrap();
+    assert!(m.models.iter().any(|e| e.file == current));
+}
+
+fn hex_sha256(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }

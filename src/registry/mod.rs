@@ -13,6 +13,11 @@
 //!   that fails to load is deleted and never registered.
 //! - **Promote** loads the file again (tract) and checks its sha256 against the manifest before switching:
 //!   a model file that fails to load, or was changed after registration, is never promoted.
+//! - **One writer at a time**: every read-modify-write of `manifest.json` and `current` (add, promote,
+//!   rollback, set an evaluation) holds an exclusive lock on `models/<patient>/.lock` (the OS's advisory
+//!   file lock, `std::fs::File::lock`, released when the holder ends, even by a crash), so two
+//!   `iart retrain`s at once both land as distinct versions. Writing and checking a new model file, the
+//!   slow part, happens before the lock is taken.
 //! - **Rollback** makes current the version that was current before the present one (the promotion
 //!   history is a stack; each rollback pops one entry), checked as a promotion is.
 
@@ -28,6 +33,8 @@ use crate::server::models::CURRENT_FILE;
 
 /// The manifest's file name inside `models/<patient>/`.
 pub const MANIFEST_FILE: &str = "manifest.json";
+/// The lock file every registry writer holds, inside `models/<patient>/`.
+pub const LOCK_FILE: &str = ".lock";
 
 /// Errors of the registry; each names the file or the version.
 #[derive(Debug, thiserror::Error)]
@@ -215,6 +222,24 @@ impl Registry {
         self.dir.join(MANIFEST_FILE)
     }
 
+    /// Waits for, and holds until dropped, the exclusive lock of this patient's registry.
+    fn lock(&self) -> Result<std::fs::File, RegistryError> {
+        let path = self.dir.join(LOCK_FILE);
+        let io = |source| RegistryError::Io {
+            path: path.clone(),
+            source,
+        };
+        std::fs::create_dir_all(&self.dir).map_err(io)?;
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(io)?;
+        file.lock().map_err(io)?;
+        Ok(file)
+    }
+
     /// The manifest (an empty one when the directory has none yet).
     pub fn manifest(&self) -> Result<Manifest, RegistryError> {
         let path = self.manifest_path();
@@ -318,8 +343,14 @@ impl Registry {
             path: self.dir.clone(),
             source,
         })?;
-        let mut manifest = self.manifest()?;
-        let mut version = manifest.models.iter().map(|e| e.version).max().unwrap_or(0) + 1;
+        let mut version = self
+            .manifest()?
+            .models
+            .iter()
+            .map(|e| e.version)
+            .max()
+            .unwrap_or(0)
+            + 1;
         // Claim the file name exclusively (a concurrent writer, or a stray file, takes the next one).
         let (path, mut file) = loop {
             let path = self.dir.join(format!("v{version}.onnx"));
@@ -369,6 +400,8 @@ impl Registry {
             info,
             evaluation: None,
         };
+        let _lock = self.lock().map_err(cleanup)?;
+        let mut manifest = self.manifest().map_err(cleanup)?;
         manifest.models.push(entry.clone());
         manifest.models.sort_by_key(|e| e.version);
         self.save(&manifest).map_err(cleanup)?;
@@ -416,6 +449,7 @@ impl Registry {
 
     /// Makes `version` the current model (after checking that its file loads and is unchanged).
     pub fn promote(&self, version: u32) -> Result<Entry, RegistryError> {
+        let _lock = self.lock()?;
         let mut m = self.manifest()?;
         let entry = m.models[self.index_of(&m, version)?].clone();
         self.switch_to(&mut m, &entry, "promote")?;
@@ -424,6 +458,7 @@ impl Registry {
 
     /// Makes the previously current model current again; returns it.
     pub fn rollback(&self) -> Result<Entry, RegistryError> {
+        let _lock = self.lock()?;
         let mut m = self.manifest()?;
         let current = self.current()?;
         // Drop the present model's entries at the top of the stack, then the one below is the target.
@@ -457,6 +492,7 @@ impl Registry {
         version: u32,
         evaluation: serde_json::Value,
     ) -> Result<(), RegistryError> {
+        let _lock = self.lock()?;
         let mut m = self.manifest()?;
         let i = self.index_of(&m, version)?;
         m.models[i].evaluation = Some(evaluation);
