@@ -339,7 +339,8 @@ pub struct Sidecar {
     pub samples: u64,
     /// Gaps in `seq` seen (recorded, not rejected).
     pub seq_gaps: u64,
-    /// How the session ended: `bye`, `disconnect`, `error`, `idle`, `shutdown`, or `open` while running.
+    /// How the session ended: `bye`, `disconnect`, `error`, `idle`, `shutdown`, `crashed` (marked by the
+    /// next server to start), or `open` while running.
     pub ended: String,
     /// Free-form extras (the simulator's subject, curve, therapist, seed...).
     #[serde(default, skip_serializing_if = "serde_json::Map::is_empty")]
@@ -349,6 +350,21 @@ pub struct Sidecar {
 /// The sidecar path for a recording CSV: the same name with `.json`.
 pub fn sidecar_path(csv: &Path) -> PathBuf {
     csv.with_extension("json")
+}
+
+/// `ended` of a session whose server died before closing it, set when the next server starts.
+pub const ENDED_CRASHED: &str = "crashed";
+/// `ended` while a session is running.
+pub const ENDED_OPEN: &str = "open";
+
+/// Whether a process is still writing the recording `csv`: the server holds an exclusive advisory lock
+/// on every CSV it has open (`std::fs::File::lock`), which the OS releases when the process ends, however
+/// it ends. A sidecar that says `open` on an unlocked CSV belongs to a server that crashed.
+pub fn recording_in_progress(csv: &Path) -> bool {
+    match std::fs::File::open(csv) {
+        Ok(f) => matches!(f.try_lock(), Err(std::fs::TryLockError::WouldBlock)),
+        Err(_) => false,
+    }
 }
 
 #[cfg(test)]

@@ -62,3 +62,78 @@ async fn shutdown_with_no_sessions_returns_and_refuses_new_connections() {
         "listener is closed after shutdown"
     );
 }
+
+fn sidecar_of(csv: &std::path::Path) -> Sidecar {
+    serde_json::from_str(&std::fs::read_to_string(csv.with_extension("json")).unwrap()).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_killed_with_its_server_is_marked_crashed_at_the_next_start() {
+    let fx = fixture();
+    // A real `iart serve` process, killed with SIGKILL in the middle of a session.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_iart"))
+        .args(["serve", "--addr", &addr.to_string(), "--models"])
+        .arg(&fx.models)
+        .arg("--data")
+        .arg(&fx.data)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut c = None;
+    for _ in 0..200 {
+        if let Ok(s) = tokio::net::TcpStream::connect(addr).await {
+            c = Some(tokio_util::codec::Framed::new(
+                s,
+                iart_protocol::IartCodec::new(),
+            ));
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    let mut c = c.expect("iart serve did not come up");
+    send(&mut c, Message::Hello(hello("p1", Mode::Demonstrate))).await;
+    let Message::Welcome(w) = recv(&mut c).await else {
+        panic!("no WELCOME")
+    };
+    let sts: Vec<_> = (0..12).map(|k| st(k, 0)).collect();
+    assert_eq!(exchange(&mut c, &sts).await.len(), 12);
+    let csv = fx.data.join(format!("p1/{}.csv", w.session));
+    // The server writes buffered rows at least once a second.
+    assert!(eventually(|| read_file(&csv).is_ok_and(|r| r.rows.len() == 12)).await);
+    assert!(
+        iart::recording::recording_in_progress(&csv),
+        "a live session's CSV is held"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert_eq!(sidecar_of(&csv).ended, "open", "nobody closed it");
+    assert!(!iart::recording::recording_in_progress(&csv));
+
+    // The next server marks it crashed with the rows that reached the disk.
+    let srv = start(fx.config()).await;
+    assert!(eventually(|| sidecar_of(&csv).ended == "crashed").await);
+    let side = sidecar_of(&csv);
+    assert_eq!((side.ended.as_str(), side.samples), ("crashed", 12));
+    assert_eq!(side.extra["torn_tail"], false);
+    // A session that is live now is not mistaken for a crashed one, and retrain skips it.
+    let (mut live, lw) = open(srv.addr, "p2", Mode::Demonstrate).await;
+    assert_eq!(exchange(&mut live, &sts).await.len(), 12);
+    let live_csv = fx.data.join(format!("p2/{}.csv", lw.session));
+    assert!(iart::server::storage::recover_crashed(&fx.data)
+        .unwrap()
+        .is_empty());
+    assert_eq!(sidecar_of(&live_csv).ended, "open");
+    let err = iart::dagger::gather(&fx.data, "p2", 5, 20.0, 0.3)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("1 still being recorded"), "{err}");
+    srv.shutdown().await;
+    assert_eq!(sidecar_of(&live_csv).ended, "shutdown");
+}

@@ -6,6 +6,8 @@
 //! - **Which recordings**: every `<data>/<patient>/*.csv` with its JSON sidecar. The sidecar's `mode` says
 //!   what a recording is: `demonstrate` → χ (every window, weight 1), `dagger` → χ_o (only the windows
 //!   ending at an overridden row), `assist` → not training data (realtime evaluation; counted, skipped).
+//!   A session still being recorded (sidecar `open`, CSV locked by a running server) is skipped; one whose
+//!   server crashed (`crashed`, or `open` with the CSV unlocked) is used for its complete rows.
 //!   A recording without a readable sidecar, of another patient (sidecar `patient`), or of an unknown mode
 //!   is an error; so is a corrupt CSV (file, line and column named). All checks run before anything is
 //!   written: bad input leaves the models directory untouched.
@@ -177,6 +179,8 @@ pub struct Gathered {
     pub used: Vec<UsedRecording>,
     /// Assist-mode recordings seen (not training data).
     pub assist_skipped: usize,
+    /// Recordings of sessions still running (sidecar `open`, CSV held by a server): skipped.
+    pub in_progress_skipped: usize,
 }
 
 fn read_sidecar(csv: &Path) -> Result<Sidecar, DaggerError> {
@@ -291,8 +295,15 @@ pub fn gather(
     let mut demos = Vec::new();
     let mut daggers = Vec::new();
     let mut assist_skipped = 0;
+    let mut in_progress_skipped = 0;
     for p in &paths {
         let side = read_sidecar(p)?;
+        // A session still being recorded is not data yet; one whose server crashed (`crashed`, or
+        // `open` with nobody holding the CSV) is used for the rows that reached the disk.
+        if side.ended == recording::ENDED_OPEN && recording::recording_in_progress(p) {
+            in_progress_skipped += 1;
+            continue;
+        }
         if side.patient != patient {
             return Err(DaggerError::OtherPatient {
                 path: p.clone(),
@@ -374,7 +385,7 @@ pub fn gather(
     if override_windows == 0 {
         let detail = if daggers.is_empty() {
             format!(
-                "{} recording(s): {} demonstrate, {assist_skipped} assist, no dagger session",
+                "{} recording(s): {} demonstrate, {assist_skipped} assist, {in_progress_skipped} still being recorded, no dagger session",
                 paths.len(),
                 demos.len()
             )
@@ -397,6 +408,7 @@ pub fn gather(
         override_windows,
         used,
         assist_skipped,
+        in_progress_skipped,
     })
 }
 

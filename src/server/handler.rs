@@ -424,7 +424,7 @@ async fn open(
             .as_secs_f64(),
         samples: 0,
         seq_gaps: 0,
-        ended: "open".into(),
+        ended: crate::recording::ENDED_OPEN.into(),
         extra,
     };
     let data_dir = cfg.data_dir.clone();

@@ -37,6 +37,10 @@
 //! - Storage: rows are buffered and written at least every `flush_interval` (1 s) and on BYE, disconnect,
 //!   error and shutdown; the CSV is fsynced and the sidecar rewritten on close. A failed write is fatal
 //!   ERROR 9 (`seq` = the STATE being recorded, else 0).
+//! - Crash recovery: the server holds a lock on every CSV it has open; at start it marks each sidecar
+//!   still `open` whose CSV nobody holds as `ended: "crashed"` with the rows that reached the disk
+//!   ([`storage::recover_crashed`]). Live sessions of another server on the same data directory are left
+//!   alone.
 //! - Shutdown: stop accepting, tell every handler, let in-flight replies finish, close every recording
 //!   (flush + fsync + sidecar), then return.
 //! - Inference: one batching worker thread per loaded model (`--inference-threads` for more); it blocks
@@ -147,6 +151,18 @@ pub async fn run_with_cache(
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(&config.data_dir)
         .with_context(|| format!("cannot create data directory {}", config.data_dir.display()))?;
+    match storage::recover_crashed(&config.data_dir) {
+        Ok(found) => {
+            for r in &found {
+                warn!(csv = %r.csv.display(), samples = r.samples, torn_tail = r.torn_tail,
+                    "recording left open by a crashed server: marked crashed");
+            }
+        }
+        Err(e) => warn!(
+            "cannot look for crashed sessions in {}: {e}",
+            config.data_dir.display()
+        ),
+    }
     let default = config.models_dir.join(DEFAULT_MODEL);
     if models.is_cached(&default).await {
         info!("default model {} preloaded", default.display());

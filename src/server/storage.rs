@@ -96,6 +96,9 @@ impl SessionRecording {
                     format!("cannot create {}: {e}", csv_path.display()),
                 )
             })?;
+        // Held while the file is open: tells a later server whether this session is live or crashed.
+        file.try_lock()
+            .map_err(|e| io::Error::other(format!("cannot lock {}: {e}", csv_path.display())))?;
         let writer = RecordingWriter::new(file).map_err(|e| {
             io::Error::new(
                 e.kind(),
@@ -173,6 +176,71 @@ impl SessionRecording {
     fn named(&self, e: io::Error) -> io::Error {
         io::Error::new(e.kind(), format!("{}: {e}", self.csv_path.display()))
     }
+}
+
+/// A session recovered by [`recover_crashed`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recovered {
+    /// The recording's CSV.
+    pub csv: PathBuf,
+    /// The complete rows it holds (what its sidecar now says).
+    pub samples: u64,
+    /// Whether the last line was torn by the crash (it is not counted and readers drop it).
+    pub torn_tail: bool,
+}
+
+/// Finds the sessions under `data_dir/<patient>/` whose sidecar says `open` but whose CSV no process
+/// holds ([`crate::recording::recording_in_progress`]): their server died. Each sidecar is rewritten with
+/// the rows that made it to disk and `ended = "crashed"` (the recovery time in `extra`). A live session of
+/// another server on the same data directory keeps its lock and is left alone. Sidecars that cannot be
+/// read are skipped (retrain reports them).
+pub fn recover_crashed(data_dir: &Path) -> io::Result<Vec<Recovered>> {
+    let mut out = Vec::new();
+    let patients = match std::fs::read_dir(data_dir) {
+        Ok(rd) => rd,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(out),
+        Err(e) => return Err(e),
+    };
+    for dir in patients.flatten().map(|e| e.path()).filter(|p| p.is_dir()) {
+        let mut sides: Vec<PathBuf> = std::fs::read_dir(&dir)?
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "json"))
+            .collect();
+        sides.sort();
+        for side in sides {
+            let Ok(text) = std::fs::read_to_string(&side) else {
+                continue;
+            };
+            let Ok(mut sidecar) = serde_json::from_str::<Sidecar>(&text) else {
+                continue;
+            };
+            let csv = side.with_extension("csv");
+            if sidecar.ended != crate::recording::ENDED_OPEN
+                || crate::recording::recording_in_progress(&csv)
+            {
+                continue;
+            }
+            let (samples, torn_tail) = match crate::recording::read_file(&csv) {
+                Ok(rec) => (rec.rows.len() as u64, rec.torn_tail),
+                Err(_) => (0, false),
+            };
+            sidecar.samples = samples;
+            sidecar.ended = crate::recording::ENDED_CRASHED.into();
+            let now = SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64());
+            sidecar.extra.insert("recovered_unix".into(), now.into());
+            sidecar.extra.insert("torn_tail".into(), torn_tail.into());
+            write_sidecar(&side, &sidecar)?;
+            out.push(Recovered {
+                csv,
+                samples,
+                torn_tail,
+            });
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
