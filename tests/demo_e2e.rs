@@ -321,20 +321,36 @@ fn missing_model_is_refused_with_a_clear_message() {
         !out.exists(),
         "nothing is written when the model is missing"
     );
+}
 
-    // The real binary, in a directory without models/: the shipped default is named and missing.
+#[test]
+fn the_demo_runs_from_a_folder_without_models_on_the_built_in_default() {
+    let dir = tempfile::tempdir().unwrap();
     let outcome = Command::new(env!("CARGO_BIN_EXE_iart"))
         .args(["demo", "--seconds", "1", "--out", "o"])
         .current_dir(dir.path())
         .output()
         .unwrap();
-    assert!(!outcome.status.success());
-    let stderr = String::from_utf8_lossy(&outcome.stderr);
-    assert!(
-        stderr.contains("models/default.onnx") && stderr.contains("missing"),
-        "{stderr}"
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&outcome.stdout),
+        String::from_utf8_lossy(&outcome.stderr),
     );
-    assert!(!dir.path().join("o").exists());
+    assert!(outcome.status.success(), "{stderr}");
+    assert!(stderr.contains("built into this binary"), "{stderr}");
+    let shipped = iart::model::load_policy(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.onnx"),
+        iart::model::Backend::Tract,
+    )
+    .unwrap();
+    assert!(
+        stdout.contains(shipped.id()),
+        "the report names the model: {stdout}"
+    );
+    assert!(dir.path().join("o").is_dir());
+    assert!(
+        !dir.path().join("models").exists(),
+        "nothing written into models/"
+    );
 }
 
 #[test]

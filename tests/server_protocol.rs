@@ -423,9 +423,41 @@ async fn model_selection_current_named_and_missing_default() {
     assert!(matches!(recv(&mut c).await, Message::Welcome(w) if w.model.starts_with("v2@")));
     srv.shutdown().await;
 
-    // Without a default model: refused with a message that says so, and nothing invented.
+    // Without a default model file: the default built into the binary serves (the shipped model,
+    // whose id is its file's sha), and the sidecar says so.
     std::fs::remove_file(fx.models.join("default.onnx")).unwrap();
     let srv = start(fx.config()).await;
+    let shipped = load_policy(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.onnx"),
+        Backend::Tract,
+    )
+    .unwrap();
+    for requested in ["", "default"] {
+        let mut c = connect(srv.addr).await;
+        let mut h = hello("p2", Mode::Assist);
+        h.model = requested.into();
+        send(&mut c, Message::Hello(h)).await;
+        let Message::Welcome(w) = recv(&mut c).await else {
+            panic!("no WELCOME for {requested:?}")
+        };
+        assert_eq!(w.model, shipped.id(), "{requested:?}");
+        assert_eq!(w.window as usize, shipped.meta().window);
+        send(&mut c, Message::Bye).await;
+        assert!(matches!(recv(&mut c).await, Message::ByeAck(_)));
+        let side: Sidecar = serde_json::from_str(
+            &std::fs::read_to_string(fx.data.join(format!("p2/{}.json", w.session))).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(side.model, shipped.id());
+    }
+    let (_c, w) = open(srv.addr, "p1", Mode::Assist).await;
+    assert!(w.model.starts_with("v2@"));
+    srv.shutdown().await;
+
+    // `--no-embedded-default`: refused with a message that says so, and nothing invented.
+    let mut cfg = fx.config();
+    cfg.embedded_default = false;
+    let srv = start(cfg).await;
     let mut c = connect(srv.addr).await;
     send(&mut c, Message::Hello(hello("p2", Mode::Demonstrate))).await;
     let e = expect_error(&mut c, 3, true).await;
@@ -603,10 +635,7 @@ async fn error_8_model_failure_is_non_fatal() {
     let fail = Arc::new(AtomicBool::new(false));
     let real = load_policy(&path, Backend::Tract).unwrap();
     let cache = ModelCache::for_config(&cfg);
-    let resolved = Resolved {
-        path,
-        name: "default.onnx".into(),
-    };
+    let resolved = Resolved::file(path, "default.onnx");
     cache
         .insert(
             resolved,

@@ -26,8 +26,9 @@
 //! - **Shadow label.** The simulated therapist (`--therapist`, default `history`) decides on exactly the
 //!   STATEs sent, with their `t`; label 2 on / 1 off. It has no effect in assist mode.
 //! - **Model.** In-process, the server's models directory is the model file's directory and HELLO asks
-//!   for the file by name. A missing model is refused before anything starts: the demo never runs on
-//!   invented weights. With `--server-addr` the external server resolves `--server-model` (empty = the
+//!   for the file by name. Without `--model` and without `models/default.onnx` in the working directory
+//!   the server serves the default built into the binary (the shipped model, not invented weights), so
+//!   the demo runs from any folder. A missing `--model` is refused before anything starts. With `--server-addr` the external server resolves `--server-model` (empty = the
 //!   patient's current model or its default).
 //! - **Timing.** The bridge runs in real time, so a run takes `--seconds` (30) from the first STATE plus
 //!   start-up (about a second): well under a minute with the defaults.
@@ -182,14 +183,19 @@ fn valid_model_file_name(name: &str) -> bool {
 pub fn model_location(model: &Path, is_default: bool) -> anyhow::Result<(PathBuf, String)> {
     if !model.is_file() {
         if is_default {
-            bail!(
-                "the shipped default model {} is missing: train one (e.g. `iart simulate --out sim.csv`, then \
-                 `mkdir -p {}` and `iart train sim.csv --out {}`) or pass --model PATH. The demo does not run \
-                 without a real model file (it never invents weights)",
-                model.display(),
-                model.parent().map(|d| d.display().to_string()).unwrap_or_else(|| ".".into()),
+            // The in-process server serves the default built into the binary in its place.
+            eprintln!(
+                "{} is not here: using the default model built into this binary",
                 model.display()
             );
+            let dir = model
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            return Ok((
+                dir.to_path_buf(),
+                crate::server::models::DEFAULT_MODEL.into(),
+            ));
         }
         bail!(
             "--model {}: no such model file (the demo never invents weights)",

@@ -213,10 +213,20 @@ impl std::str::FromStr for Backend {
 
 /// Loads and validates `path`, and builds the backend's execution plans once.
 pub fn load_policy(path: &Path, backend: Backend) -> Result<Arc<dyn Policy>, ModelError> {
+    load_policy_bytes(path, &onnx::read_file(path)?, backend)
+}
+
+/// As [`load_policy`] for the bytes of an ONNX file (the model embedded in the binary); `path` names it in
+/// messages and in the model id.
+pub fn load_policy_bytes(
+    path: &Path,
+    bytes: &[u8],
+    backend: Backend,
+) -> Result<Arc<dyn Policy>, ModelError> {
     match backend {
-        Backend::Tract => Ok(Arc::new(TractPolicy::load(path)?)),
+        Backend::Tract => Ok(Arc::new(TractPolicy::from_bytes(path, bytes)?)),
         #[cfg(feature = "ort")]
-        Backend::Ort => Ok(Arc::new(OrtPolicy::load(path)?)),
+        Backend::Ort => Ok(Arc::new(OrtPolicy::from_bytes(path, bytes)?)),
         #[cfg(not(feature = "ort"))]
         Backend::Ort => Err(ModelError::OrtNotCompiled {
             path: path.to_path_buf(),

@@ -44,10 +44,15 @@ impl std::fmt::Debug for OrtPolicy {
 impl OrtPolicy {
     /// Loads `path` with the library named by `ORT_DYLIB_PATH`.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
+        Self::from_bytes(path, &onnx::read_file(path)?)
+    }
+
+    /// As [`load`](Self::load) for the ONNX file `bytes`; `path` names it in messages and the model id.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, ModelError> {
         let dylib = std::env::var_os(ORT_DYLIB_ENV)
             .filter(|v| !v.is_empty())
             .map(PathBuf::from);
-        load_ort_policy(path, dylib.as_deref())
+        ort_policy_from_bytes(path, bytes, dylib.as_deref())
     }
 }
 
@@ -55,8 +60,15 @@ impl OrtPolicy {
 ///
 /// ONNX Runtime is loaded once per process; asking for a different library later is an error.
 pub fn load_ort_policy(path: &Path, dylib: Option<&Path>) -> Result<OrtPolicy, ModelError> {
-    let bytes = onnx::read_file(path)?;
-    let (_, meta, _) = onnx::parse(path, &bytes)?;
+    ort_policy_from_bytes(path, &onnx::read_file(path)?, dylib)
+}
+
+fn ort_policy_from_bytes(
+    path: &Path,
+    bytes: &[u8],
+    dylib: Option<&Path>,
+) -> Result<OrtPolicy, ModelError> {
+    let (_, meta, _) = onnx::parse(path, bytes)?;
     let env = environment(path, dylib)?;
     let backend_err = |message: String| ModelError::Backend {
         path: path.to_path_buf(),
@@ -67,11 +79,11 @@ pub fn load_ort_policy(path: &Path, dylib: Option<&Path>) -> Result<OrtPolicy, M
         .map_err(|e| backend_err(e.to_string()))?
         .with_intra_threads(1)
         .map_err(|e| backend_err(e.to_string()))?
-        .commit_from_memory(&bytes)
+        .commit_from_memory(bytes)
         .map_err(|e| backend_err(e.to_string()))?;
     Ok(OrtPolicy {
         path: path.to_path_buf(),
-        id: policy_id(path, &bytes),
+        id: policy_id(path, bytes),
         meta,
         session: Mutex::new(session),
     })

@@ -46,8 +46,12 @@ impl std::fmt::Debug for TractPolicy {
 impl TractPolicy {
     /// Reads, validates and plans `path`.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let bytes = onnx::read_file(path)?;
-        let (_, meta, _) = onnx::parse(path, &bytes)?;
+        Self::from_bytes(path, &onnx::read_file(path)?)
+    }
+
+    /// Validates and plans the ONNX file `bytes`; `path` names it in messages and in the model id.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, ModelError> {
+        let (_, meta, _) = onnx::parse(path, bytes)?;
         let backend_err = |e: TractError| ModelError::Backend {
             path: path.to_path_buf(),
             backend: Backend::Tract,
@@ -55,7 +59,7 @@ impl TractPolicy {
         };
         let framework = tract_onnx::onnx();
         let proto = framework
-            .proto_model_for_read(&mut bytes.as_slice())
+            .proto_model_for_read(&mut &bytes[..])
             .map_err(backend_err)?;
         let plan = |batch: usize| -> TractResult<Plan> {
             let mut model = framework.model_for_proto_model(&proto)?;
@@ -70,7 +74,7 @@ impl TractPolicy {
         let batch = plan(TRACT_BATCH_SIZES[1]).map_err(backend_err)?;
         Ok(TractPolicy {
             path: path.to_path_buf(),
-            id: policy_id(path, &bytes),
+            id: policy_id(path, bytes),
             meta,
             single,
             batch,

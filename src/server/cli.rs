@@ -72,6 +72,10 @@ pub struct ServeArgs {
     /// Inference worker threads per loaded model.
     #[arg(long, default_value_t = 1)]
     pub inference_threads: usize,
+    /// Refuse patients without a `current` model when the models directory has no default.onnx, instead
+    /// of serving the default model built into this binary.
+    #[arg(long)]
+    pub no_embedded_default: bool,
     /// Tokio worker threads (0 = one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -96,6 +100,7 @@ impl ServeArgs {
             backend: self.backend,
             max_batch: self.max_batch,
             inference_threads: self.inference_threads,
+            embedded_default: !self.no_embedded_default,
             ..ServerConfig::default()
         })
     }

@@ -103,6 +103,8 @@ pub struct ServerConfig {
     pub max_batch: usize,
     /// Worker threads per loaded model.
     pub inference_threads: usize,
+    /// Serve the default model built into the binary where `models_dir` has no `default.onnx`.
+    pub embedded_default: bool,
 }
 
 impl Default for ServerConfig {
@@ -118,6 +120,7 @@ impl Default for ServerConfig {
             flush_interval: Duration::from_secs(1),
             max_batch: 64,
             inference_threads: 1,
+            embedded_default: true,
         }
     }
 }
@@ -168,12 +171,19 @@ pub async fn run_with_cache(
         info!("default model {} preloaded", default.display());
     } else if default.is_file() {
         // Load it now so the first session does not pay for it, and so a broken default shows at start.
-        let resolved = models::Resolved {
-            path: default.clone(),
-            name: DEFAULT_MODEL.to_string(),
-        };
+        let resolved = models::Resolved::file(default.clone(), DEFAULT_MODEL);
         if let Err(e) = models.load(resolved).await {
             warn!("default model {} cannot be loaded: {e}", default.display());
+        }
+    } else if models.serves_embedded_default() {
+        match models.load(models::Resolved::embedded_default()).await {
+            Ok(h) => info!(
+                "{} does not exist: patients without a `current` model get the default built into \
+                 this binary, {}",
+                default.display(),
+                h.id()
+            ),
+            Err(e) => warn!("the built-in default model cannot be loaded: {e}"),
         }
     } else {
         warn!(

@@ -11,6 +11,10 @@
 //!   `[A-Za-z0-9_-][A-Za-z0-9_.-]*`, so neither `..`, absolute paths nor backslashes can appear; `.onnx` is
 //!   appended when the last component has no extension. The canonical path must stay inside the canonical
 //!   models directory (a symlink pointing out of it is refused).
+//! - The shipped default model is also built into the binary ([`EMBEDDED_DEFAULT`], the bytes of
+//!   `models/default.onnx` at build time): where `models/default.onnx` is absent, the default resolves to
+//!   it, so `iart serve` and `iart demo` work from any folder and after `cargo install`. A file in the
+//!   models directory always wins; `iart serve --no-embedded-default` refuses instead.
 //! - Every failure is a message for ERROR 3; nothing is ever invented in place of a missing model.
 
 use std::collections::HashMap;
@@ -21,12 +25,17 @@ use std::time::SystemTime;
 use tokio::sync::{oneshot, Mutex};
 use tracing::{debug, error, info};
 
-use crate::model::{load_policy, Backend, ModelMeta, Policy};
+use crate::model::{load_policy, load_policy_bytes, Backend, ModelMeta, Policy};
 
 /// File name of the shipped default model inside the models directory.
 pub const DEFAULT_MODEL: &str = "default.onnx";
 /// File inside `models/<patient>/` naming the patient's current model.
 pub const CURRENT_FILE: &str = "current";
+/// The shipped default model, built into the binary (see the module doc).
+pub static EMBEDDED_DEFAULT: &[u8] =
+    include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.onnx"));
+/// How the embedded default is named in messages, logs and its model id.
+pub const EMBEDDED_DEFAULT_NAME: &str = "<built-in>/default.onnx";
 
 fn valid_component(c: &str) -> bool {
     let mut chars = c.chars();
@@ -52,6 +61,37 @@ pub struct Resolved {
     pub path: PathBuf,
     /// The same path relative to the models directory, with `/` separators (for logs and the sidecar).
     pub name: String,
+    /// The default is absent from the models directory and [`EMBEDDED_DEFAULT`] stands in for it.
+    pub embedded: bool,
+}
+
+impl Resolved {
+    /// A model file of the models directory.
+    pub fn file(path: PathBuf, name: impl Into<String>) -> Self {
+        Resolved {
+            path,
+            name: name.into(),
+            embedded: false,
+        }
+    }
+
+    /// The embedded default.
+    pub fn embedded_default() -> Self {
+        Resolved {
+            path: PathBuf::from(EMBEDDED_DEFAULT_NAME),
+            name: EMBEDDED_DEFAULT_NAME.into(),
+            embedded: true,
+        }
+    }
+}
+
+fn missing_default(models_dir: &Path, patient: &str) -> String {
+    format!(
+        "no model for patient: {} has no `{CURRENT_FILE}` file and no default model {} is present \
+         (train one, or ask for a model by name)",
+        models_dir.join(patient).display(),
+        models_dir.join(DEFAULT_MODEL).display()
+    )
 }
 
 /// Resolves which model file serves `patient` when HELLO asked for `requested` (see the module doc).
@@ -90,16 +130,13 @@ pub fn resolve(models_dir: &Path, patient: &str, requested: &str) -> Result<Reso
     };
     let path = models_dir.join(&name);
     if !path.is_file() {
-        return Err(if name == DEFAULT_MODEL && requested.is_empty() {
-            format!(
-                "no model for patient: {} has no `{CURRENT_FILE}` file and no default model {} is present \
-                 (train one, or ask for a model by name)",
-                models_dir.join(patient).display(),
-                path.display()
-            )
-        } else {
-            format!("unknown model {name:?}: {} does not exist", path.display())
-        });
+        if name == DEFAULT_MODEL {
+            return Ok(Resolved::embedded_default());
+        }
+        return Err(format!(
+            "unknown model {name:?}: {} does not exist",
+            path.display()
+        ));
     }
     let root = models_dir
         .canonicalize()
@@ -112,7 +149,7 @@ pub fn resolve(models_dir: &Path, patient: &str, requested: &str) -> Result<Reso
             "model {name:?} resolves outside the models directory"
         ));
     }
-    Ok(Resolved { path, name })
+    Ok(Resolved::file(path, name))
 }
 
 /// One window to score, and where to send the answer.
@@ -280,6 +317,8 @@ pub struct ModelCache {
     max_batch: usize,
     /// Worker threads per loaded model.
     threads: usize,
+    /// Serve [`EMBEDDED_DEFAULT`] where the models directory has no default.
+    embedded_default: bool,
     /// path → (mtime when loaded, handle). The async mutex is held across a load so two HELLOs for the
     /// same new model load it once.
     loaded: Mutex<HashMap<PathBuf, (Option<SystemTime>, ModelHandle)>>,
@@ -293,18 +332,36 @@ impl ModelCache {
             backend,
             max_batch,
             threads,
+            embedded_default: true,
             loaded: Mutex::new(HashMap::new()),
         }
     }
 
+    /// The same cache, refusing (ERROR 3) instead of serving the embedded default when the models
+    /// directory has none.
+    pub fn without_embedded_default(mut self) -> Self {
+        self.embedded_default = false;
+        self
+    }
+
     /// An empty cache configured from a [`super::ServerConfig`].
     pub fn for_config(c: &super::ServerConfig) -> Self {
-        Self::new(
+        let cache = Self::new(
             c.models_dir.clone(),
             c.backend,
             c.max_batch,
             c.inference_threads,
-        )
+        );
+        if c.embedded_default {
+            cache
+        } else {
+            cache.without_embedded_default()
+        }
+    }
+
+    /// Whether the embedded default stands in for a missing `models/default.onnx`.
+    pub fn serves_embedded_default(&self) -> bool {
+        self.embedded_default
     }
 
     /// Whether `path` is loaded.
@@ -324,6 +381,17 @@ impl ModelCache {
         let resolved = tokio::task::spawn_blocking(move || resolve(&dir, &patient_s, &requested_s))
             .await
             .map_err(|e| format!("model resolution task failed: {e}"))??;
+        if resolved.embedded && !self.embedded_default {
+            return Err(if requested.is_empty() {
+                missing_default(&self.models_dir, patient)
+            } else {
+                format!(
+                    "unknown model {:?}: {} does not exist",
+                    DEFAULT_MODEL,
+                    self.models_dir.join(DEFAULT_MODEL).display()
+                )
+            });
+        }
         self.load(resolved).await
     }
 
@@ -360,11 +428,17 @@ impl ModelCache {
             }
             info!(model = %resolved.name, "model file changed on disk; reloading");
         }
-        let (path, backend) = (resolved.path.clone(), self.backend);
-        let policy = tokio::task::spawn_blocking(move || load_policy(&path, backend))
-            .await
-            .map_err(|e| format!("model load task failed: {e}"))?
-            .map_err(|e| format!("cannot load model {:?}: {e}", resolved.name))?;
+        let (path, backend, embedded) = (resolved.path.clone(), self.backend, resolved.embedded);
+        let policy = tokio::task::spawn_blocking(move || {
+            if embedded {
+                load_policy_bytes(&path, EMBEDDED_DEFAULT, backend)
+            } else {
+                load_policy(&path, backend)
+            }
+        })
+        .await
+        .map_err(|e| format!("model load task failed: {e}"))?
+        .map_err(|e| format!("cannot load model {:?}: {e}", resolved.name))?;
         let handle =
             ModelHandle::start(policy, resolved.name.clone(), self.max_batch, self.threads)
                 .map_err(|e| format!("cannot start inference worker: {e}"))?;
@@ -386,9 +460,11 @@ mod tests {
     fn resolution_is_safe_and_follows_current() {
         let d = tempfile::tempdir().unwrap();
         let m = d.path();
-        let err = resolve(m, "p1", "").unwrap_err();
-        assert!(err.contains("no default model"), "{err}");
+        // No default file: the embedded default stands in, by either name.
+        assert!(resolve(m, "p1", "").unwrap().embedded);
+        assert!(resolve(m, "p1", "default").unwrap().embedded);
         std::fs::write(m.join("default.onnx"), b"x").unwrap();
+        assert!(!resolve(m, "p1", "").unwrap().embedded, "a file wins");
         assert_eq!(resolve(m, "p1", "").unwrap().name, "default.onnx");
         assert_eq!(resolve(m, "p1", "default").unwrap().name, "default.onnx");
         std::fs::create_dir(m.join("p1")).unwrap();
