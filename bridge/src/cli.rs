@@ -229,10 +229,7 @@ async fn serve(settings: Settings) -> anyhow::Result<()> {
         max_force_n = cfg.max_force_n,
         "iart-bridge listening"
     );
-    let shutdown = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
-    let result = server::run(listener, runner.link(), cfg, shutdown).await;
+    let result = server::run(listener, runner.link(), cfg, crate::shutdown::signal()).await;
     let report = runner.stop();
     tracing::info!(timing = %report.timing, nonfatal_errors = report.nonfatal_errors, "servo stopped");
     result.with_context(|| format!("serving {}", settings.addr))

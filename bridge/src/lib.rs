@@ -66,6 +66,7 @@ pub mod device;
 pub mod handoff;
 pub mod runner;
 pub mod server;
+pub mod shutdown;
 pub mod timing;
 
 pub use control::{Command, Measurement, Reference, Servo, ServoConfig};

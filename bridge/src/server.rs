@@ -15,7 +15,7 @@ use iart_protocol::{
 };
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{broadcast, mpsc};
-use tokio::time::{interval, sleep_until, Instant, MissedTickBehavior};
+use tokio::time::{interval, sleep_until, timeout, Instant, MissedTickBehavior};
 use tokio_util::codec::{FramedRead, FramedWrite};
 
 use crate::control::Reference;
@@ -142,8 +142,20 @@ async fn refuse_busy(socket: TcpStream) {
         0,
         "bridge busy: another client is controlling the device",
     );
-    let _ = out.send(Message::Error(err)).await;
-    let _ = SinkExt::<Message>::close(&mut out).await;
+    let _ = timeout(REFUSAL_SEND, out.send(Message::Error(err))).await;
+    let _ = timeout(REFUSAL_SEND, SinkExt::<Message>::close(&mut out)).await;
+}
+
+/// Deadline of the ERROR 7 sent to a second client.
+const REFUSAL_SEND: Duration = Duration::from_secs(1);
+
+/// Why a bounded send ended the connection, if it did.
+fn sent<E>(r: Result<Result<(), E>, tokio::time::error::Elapsed>) -> Option<String> {
+    match r {
+        Ok(Ok(())) => None,
+        Ok(Err(_)) => Some("write failed".into()),
+        Err(_) => Some("client stopped reading (send deadline passed)".into()),
+    }
 }
 
 /// Frees the one-client slot when the handler ends, however it ends.
@@ -188,6 +200,9 @@ impl Handler {
         let mut stream = interval(Duration::from_secs(3600));
         stream.set_missed_tick_behavior(MissedTickBehavior::Skip);
         let mut deadline = Instant::now() + self.cfg.idle_timeout;
+        // Every frame sent has the idle timeout as deadline: a client that stops reading cannot keep
+        // the one controlling slot (nor a shutdown) waiting.
+        let limit = self.cfg.idle_timeout;
         tracing::info!(peer = %self.peer, "client connected");
 
         let reason: String = loop {
@@ -199,8 +214,8 @@ impl Handler {
                         break "device fault".into();
                     }
                     self.link.collect_garbage();
-                    if output.send(device_state(&self.link)).await.is_err() {
-                        break "write failed".into();
+                    if let Some(why) = sent(timeout(limit, output.send(device_state(&self.link))).await) {
+                        break why;
                     }
                 }
                 frame = input.next() => {
@@ -208,7 +223,7 @@ impl Handler {
                         None => break "connection closed by client".into(),
                         Some(Err(e)) => {
                             if let Some(err) = e.to_error_msg() {
-                                let _ = output.send(Message::Error(err)).await;
+                                let _ = timeout(limit, output.send(Message::Error(err))).await;
                             }
                             break describe(&e);
                         }
@@ -219,13 +234,13 @@ impl Handler {
                     match next {
                         Next::Continue => {}
                         Next::Reply(m) => {
-                            if output.send(m).await.is_err() {
-                                break "write failed".into();
+                            if let Some(why) = sent(timeout(limit, output.send(m)).await) {
+                                break why;
                             }
                         }
                         Next::Fatal(err) => {
                             let why = err.message.clone();
-                            let _ = output.send(Message::Error(err)).await;
+                            let _ = timeout(limit, output.send(Message::Error(err))).await;
                             break why;
                         }
                     }
@@ -238,7 +253,7 @@ impl Handler {
             // first DEVICE_STATE never shows this client's assistance still on.
             servo_caught_up(&self.link).await;
         }
-        let _ = SinkExt::<Message>::close(&mut output).await;
+        let _ = timeout(limit, SinkExt::<Message>::close(&mut output)).await;
         tracing::info!(peer = %self.peer, %reason, "client disconnected");
         drop(self.slot);
     }

@@ -93,3 +93,46 @@ fn stats_runs_headless_and_prints_the_figures() {
     assert!(out.contains("p99"), "{out}");
     assert!(out.contains("overrun"), "{out}");
 }
+
+#[test]
+fn sigterm_stops_the_bridge_as_sigint_does() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    let child = Command::new(env!("CARGO_BIN_EXE_iart-bridge"))
+        .args(["--device", "sim", "--addr", &addr])
+        .env("RUST_LOG", "info")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until it listens, then send SIGTERM as a service manager would.
+    let up = (0..200).any(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(25));
+        std::net::TcpStream::connect(&addr).is_ok()
+    });
+    assert!(up, "iart-bridge did not come up on {addr}");
+    let pid = child.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    let out = rx
+        .recv_timeout(std::time::Duration::from_secs(10))
+        .expect("iart-bridge still running 10 s after SIGTERM")
+        .unwrap();
+    let err = stderr(&out);
+    assert!(out.status.success(), "{:?}: {err}", out.status);
+    assert!(
+        err.contains("SIGTERM received") && err.contains("servo stopped"),
+        "{err}"
+    );
+}

@@ -32,6 +32,11 @@ impl Bridge {
 
     /// A bridge whose servo ticks every `period` (a slow servo widens every network/servo race).
     async fn start_with_period(follow: bool, period: Duration) -> Bridge {
+        Bridge::start_with(follow, period, None).await
+    }
+
+    /// As [`Bridge::start_with_period`], with the server's idle timeout (and send deadline) set.
+    async fn start_with(follow: bool, period: Duration, idle: Option<Duration>) -> Bridge {
         let mut sim = SimConfig::preset(5, "circle", 11).unwrap();
         sim.follow_trajectory = follow;
         let sim_curve = sim.curve.clone();
@@ -45,10 +50,14 @@ impl Bridge {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let (tx, rx) = oneshot::channel::<()>();
+        let mut server_cfg = ServerConfig::for_runner(&runner);
+        if let Some(idle) = idle {
+            server_cfg.idle_timeout = idle;
+        }
         let server = tokio::spawn(server::run(
             listener,
             runner.link(),
-            ServerConfig::for_runner(&runner),
+            server_cfg,
             async move {
                 let _ = rx.await;
             },
@@ -550,5 +559,40 @@ async fn the_next_clients_first_state_shows_assistance_off_even_with_a_slow_serv
         );
         drop(next);
     }
+    bridge.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_keeps_sending_but_never_reads_loses_the_slot() {
+    let idle = Duration::from_millis(500);
+    let bridge = Bridge::start_with(true, RunnerConfig::default().period, Some(idle)).await;
+    let sock = tokio::net::TcpSocket::new_v4().unwrap();
+    sock.set_recv_buffer_size(1024).unwrap();
+    let mut c = Framed::new(sock.connect(bridge.addr).await.unwrap(), IartCodec::new());
+    c.send(Message::BridgeHello(BridgeHello {
+        version: 1,
+        client: "stuck".into(),
+        stream_hz: server::MAX_STREAM_HZ,
+    }))
+    .await
+    .unwrap();
+    // Invalid ASSISTs as fast as the socket takes them keep it from being idle, and each is answered
+    // with a non-fatal ERROR 5 that, with the 1 kHz DEVICE_STATEs, piles up unread.
+    let bad = Message::Assist(Assist { on: 7, phase: 1 });
+    let t0 = Instant::now();
+    let closed = loop {
+        let left = Duration::from_secs(20).saturating_sub(t0.elapsed());
+        if left.is_zero() {
+            break false;
+        }
+        match tokio::time::timeout(left, c.send(bad.clone())).await {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => break true,
+            Err(_) => break false,
+        }
+    };
+    assert!(closed, "the stuck client still held the bridge after 20 s");
+    // The slot is free: the next client gets its BRIDGE_WELCOME.
+    let _next = bridge.next_client().await;
     bridge.shutdown().await;
 }
