@@ -51,9 +51,11 @@ pub struct ServeArgs {
     /// Data directory for recordings (<patient>/<session>.csv + .json); created if missing.
     #[arg(long, default_value = "data")]
     pub data: PathBuf,
-    /// Shared secret every HELLO must carry (omit for no authentication).
-    #[arg(long)]
-    pub token: Option<String>,
+    /// File whose first line is the shared secret every HELLO must carry (else the `IART_TOKEN`
+    /// environment variable; neither = no authentication). Not a flag value: argv is visible to every
+    /// user in /proc.
+    #[arg(long, value_name = "PATH")]
+    pub token_file: Option<PathBuf>,
     /// Most connections at once; one more is refused with ERROR 7.
     #[arg(long, default_value_t = 1024)]
     pub max_sessions: usize,
@@ -82,8 +84,30 @@ pub struct ServeArgs {
 }
 
 impl ServeArgs {
-    /// The validated configuration.
+    /// The validated configuration, the token read from `--token-file` or `IART_TOKEN`.
     pub fn config(&self) -> anyhow::Result<ServerConfig> {
+        self.config_with_env(|k| std::env::var(k).ok())
+    }
+
+    /// As [`config`](Self::config), with the environment given (for tests).
+    pub fn config_with_env(
+        &self,
+        env: impl Fn(&str) -> Option<String>,
+    ) -> anyhow::Result<ServerConfig> {
+        let token = match &self.token_file {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("--token-file {}", path.display()))?;
+                let first = text.lines().next().unwrap_or("").trim().to_string();
+                anyhow::ensure!(
+                    !first.is_empty(),
+                    "--token-file {}: line 1 is empty (expected the shared secret)",
+                    path.display()
+                );
+                Some(first)
+            }
+            None => env(TOKEN_ENV).filter(|t| !t.trim().is_empty()),
+        };
         anyhow::ensure!(self.max_sessions >= 1, "--max-sessions must be at least 1");
         anyhow::ensure!(self.max_batch >= 1, "--max-batch must be at least 1");
         anyhow::ensure!(
@@ -93,7 +117,7 @@ impl ServeArgs {
         Ok(ServerConfig {
             models_dir: self.models.clone(),
             data_dir: self.data.clone(),
-            token: self.token.clone().filter(|t| !t.is_empty()),
+            token,
             max_sessions: self.max_sessions,
             idle_timeout: self.idle_timeout,
             hello_timeout: self.hello_timeout,
@@ -123,9 +147,49 @@ pub fn run_serve(args: ServeArgs) -> anyhow::Result<()> {
     })
 }
 
+/// The environment variable holding the shared secret when no `--token-file` is given.
+pub const TOKEN_ENV: &str = "IART_TOKEN";
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_token_comes_from_a_file_or_the_environment_never_from_argv() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct P {
+            #[command(flatten)]
+            a: ServeArgs,
+        }
+        let parse =
+            |argv: &[&str]| P::try_parse_from(std::iter::once("serve").chain(argv.iter().copied()));
+        assert!(parse(&["--token", "s3cret"]).is_err(), "no secret on argv");
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("token");
+        std::fs::write(&f, "s3cret\nignored\n").unwrap();
+        let a = parse(&["--token-file", f.to_str().unwrap()]).unwrap().a;
+        let env_says = |_: &str| Some("from-env".to_string());
+        assert_eq!(
+            a.config_with_env(env_says).unwrap().token.as_deref(),
+            Some("s3cret")
+        );
+        let none = parse(&[]).unwrap().a;
+        assert_eq!(
+            none.config_with_env(env_says).unwrap().token.as_deref(),
+            Some("from-env")
+        );
+        assert_eq!(none.config_with_env(|_| None).unwrap().token, None);
+        std::fs::write(&f, "\n").unwrap();
+        let err = a.config_with_env(|_| None).unwrap_err().to_string();
+        assert!(
+            err.contains("--token-file") && err.contains("line 1 is empty"),
+            "{err}"
+        );
+        let missing = parse(&["--token-file", "/nonexistent/t"]).unwrap().a;
+        let err = format!("{:#}", missing.config_with_env(|_| None).unwrap_err());
+        assert!(err.contains("/nonexistent/t"), "{err}");
+    }
 
     #[test]
     fn durations() {

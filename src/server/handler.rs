@@ -241,7 +241,8 @@ pub(crate) async fn serve(
                         Message::Welcome(welcome)
                     }
                     Err((code, text)) => {
-                        warn!(%peer, patient = %h.patient, code = code.code(), "HELLO refused: {text}");
+                        // Debug-formatted: a refused HELLO's strings are unvalidated, so they are escaped.
+                        warn!(%peer, patient = ?h.patient, code = code.code(), "HELLO refused: {text}");
                         break fatal(&mut framed, limit, code, 0, text).await;
                     }
                 }
@@ -437,7 +438,7 @@ async fn open(
                 format!("cannot create the recording: {e}"),
             )
         })?;
-    info!(session = %id, patient = %h.patient, client = %h.client, %mode, model = model.id(), %peer,
+    info!(session = %id, patient = %h.patient, client = ?h.client, %mode, model = model.id(), %peer,
         recording = rec.relative(), "session open");
     let welcome = Welcome {
         version: VERSION,

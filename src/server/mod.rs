@@ -50,7 +50,7 @@
 //!
 //! # `iart serve`
 //! ```text
-//! iart serve [--addr 127.0.0.1:5555] [--models models/] [--data data/] [--token SECRET]
+//! iart serve [--addr 127.0.0.1:5555] [--models models/] [--data data/] [--token-file PATH]
 //!            [--max-sessions 1024] [--idle-timeout 10s] [--hello-timeout 5s] [--backend tract|ort]
 //!            [--max-batch 64] [--inference-threads 1] [--threads 0]
 //! ```

@@ -26,7 +26,7 @@ namespace Iart.Client
         public SessionMode mode = SessionMode.Demonstrate;
         [Tooltip("Empty: the patient's current model (or the shipped default)")]
         public string model = "";
-        [Tooltip("Empty unless the server was started with --token")]
+        [Tooltip("Empty unless the server was started with a token (--token-file or IART_TOKEN)")]
         public string token = "";
 
         [Header("Haptic bridge")]
