@@ -11,7 +11,8 @@ use iart_core::control::Phase;
 
 use crate::control::{
     Reference, ServoConfig, DEFAULT_KD_N_S_PER_MM, DEFAULT_KP_N_PER_MM, DEFAULT_MAX_DT_S,
-    DEFAULT_MAX_FORCE_N, DEFAULT_RAMP_S, DEFAULT_RATE_LIMIT_N_PER_S, TOUCH_PEAK_FORCE_N,
+    DEFAULT_MAX_FORCE_N, DEFAULT_RAMP_S, DEFAULT_RATE_LIMIT_N_PER_S, TOUCH_CONTINUOUS_FORCE_N,
+    TOUCH_PEAK_FORCE_N,
 };
 use crate::device::openhaptics::LibrarySearch;
 use crate::device::sim::SimConfig;
@@ -31,7 +32,8 @@ and Kd in N*s/mm. The paper's Kp = 4 was in its Unity plugin's units and cannot 
 N/mm: the Touch's maximum closed-loop stiffness is about 0.5 N/mm, and 4 N/mm would
 hit its 3.3 N peak force at under 1 mm of error. Kd = 0.001 is kept as N*s/mm.
 
-Safety: |F| <= min(--max-force, device peak); assistance ramps on and off over
+Safety: |F| <= --max-force (default and ceiling: the device's continuous force; up to its
+peak only with --allow-peak-force); assistance ramps on and off over
 --ramp-ms; the force changes by at most --rate-limit N/s; no frame from the client
 for --watchdog-ms (or a dropped connection) ramps the force to zero and keeps
 assistance off until the next ASSIST.
@@ -56,9 +58,14 @@ pub struct Args {
     /// Damping Kd, N·s/mm.
     #[arg(long, default_value_t = DEFAULT_KD_N_S_PER_MM)]
     pub kd: f64,
-    /// Force clamp, N (the device's peak, 3.3 N for the Touch, is a hard limit above it).
+    /// Force clamp, N. Default and ceiling: the Touch's continuous force, 0.88 N; up to its 3.3 N peak
+    /// only with --allow-peak-force; never above the peak.
     #[arg(long, default_value_t = DEFAULT_MAX_FORCE_N)]
     pub max_force: f64,
+    /// Allow --max-force above the device's continuous force (up to its peak, which the Touch only
+    /// sustains for short bursts).
+    #[arg(long)]
+    pub allow_peak_force: bool,
     /// Duration of the linear on/off ramp of the assistance, ms.
     #[arg(long, default_value_t = DEFAULT_RAMP_S * 1000.0)]
     pub ramp_ms: f64,
@@ -146,9 +153,16 @@ impl Args {
         };
         servo.validate()?;
         if self.max_force > TOUCH_PEAK_FORCE_N {
-            tracing::warn!(
-                max_force = self.max_force,
-                "--max-force above the device's peak force: the peak applies"
+            bail!(
+                "--max-force = {} N is above the device's peak force ({TOUCH_PEAK_FORCE_N} N): refused",
+                self.max_force
+            );
+        }
+        if self.max_force > TOUCH_CONTINUOUS_FORCE_N && !self.allow_peak_force {
+            bail!(
+                "--max-force = {} N is above the device's continuous force ({TOUCH_CONTINUOUS_FORCE_N} N); \
+                 add --allow-peak-force to go up to its {TOUCH_PEAK_FORCE_N} N peak",
+                self.max_force
             );
         }
         if self.watchdog_ms == 0 || self.watchdog_ms > 10_000 {

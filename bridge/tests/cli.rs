@@ -45,6 +45,11 @@ fn out_of_range_flags_are_refused_naming_the_flag() {
     for (args, flag) in [
         (&["--kp", "4"][..], "--kp"),
         (&["--max-force", "0"][..], "--max-force"),
+        (&["--max-force", "1.5"][..], "--allow-peak-force"),
+        (
+            &["--max-force", "3.5", "--allow-peak-force"][..],
+            "peak force",
+        ),
         (&["--ramp-ms=-5"][..], "--ramp-ms"),
         (&["--watchdog-ms", "0"][..], "--watchdog-ms"),
         (&["--stream-hz", "0"][..], "--stream-hz"),
@@ -135,4 +140,29 @@ fn sigterm_stops_the_bridge_as_sigint_does() {
         err.contains("SIGTERM received") && err.contains("servo stopped"),
         "{err}"
     );
+}
+
+#[test]
+fn the_force_ceiling_is_the_continuous_force_unless_peak_force_is_allowed() {
+    use clap::Parser;
+    let settings = |argv: &[&str]| {
+        iart_bridge::cli::Args::try_parse_from(
+            std::iter::once("iart-bridge").chain(argv.iter().copied()),
+        )
+        .unwrap()
+        .settings()
+    };
+    assert!(settings(&[]).is_ok(), "the default is the continuous force");
+    assert!(settings(&["--max-force", "0.88"]).is_ok());
+    let err = settings(&["--max-force", "1.5"]).unwrap_err().to_string();
+    assert!(
+        err.contains("continuous force") && err.contains("--allow-peak-force"),
+        "{err}"
+    );
+    assert!(settings(&["--max-force", "1.5", "--allow-peak-force"]).is_ok());
+    assert!(settings(&["--max-force", "3.3", "--allow-peak-force"]).is_ok());
+    let err = settings(&["--max-force", "3.31", "--allow-peak-force"])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("peak force"), "{err}");
 }
