@@ -85,18 +85,20 @@ impl Resolved {
     }
 }
 
-fn missing_default(models_dir: &Path, patient: &str) -> String {
-    format!(
-        "no model for patient: {} has no `{CURRENT_FILE}` file and no default model {} is present \
-         (train one, or ask for a model by name)",
-        models_dir.join(patient).display(),
-        models_dir.join(DEFAULT_MODEL).display()
-    )
+/// Resolves which model file serves `patient` when HELLO asked for `requested` (see the module doc),
+/// the embedded default standing in for a missing `default.onnx`. `patient` must already be valid.
+/// Errors are ERROR 3 messages.
+pub fn resolve(models_dir: &Path, patient: &str, requested: &str) -> Result<Resolved, String> {
+    resolve_with(models_dir, patient, requested, true)
 }
 
-/// Resolves which model file serves `patient` when HELLO asked for `requested` (see the module doc).
-/// `patient` must already be valid. Errors are ERROR 3 messages.
-pub fn resolve(models_dir: &Path, patient: &str, requested: &str) -> Result<Resolved, String> {
+/// As [`resolve`]; without `embedded_default` a missing `default.onnx` is an error.
+fn resolve_with(
+    models_dir: &Path,
+    patient: &str,
+    requested: &str,
+    embedded_default: bool,
+) -> Result<Resolved, String> {
     let name = if requested.is_empty() {
         let current = models_dir.join(patient).join(CURRENT_FILE);
         match std::fs::read_to_string(&current) {
@@ -130,13 +132,23 @@ pub fn resolve(models_dir: &Path, patient: &str, requested: &str) -> Result<Reso
     };
     let path = models_dir.join(&name);
     if !path.is_file() {
-        if name == DEFAULT_MODEL {
-            return Ok(Resolved::embedded_default());
-        }
-        return Err(format!(
-            "unknown model {name:?}: {} does not exist",
-            path.display()
-        ));
+        return match (
+            name == DEFAULT_MODEL,
+            embedded_default,
+            requested.is_empty(),
+        ) {
+            (true, true, _) => Ok(Resolved::embedded_default()),
+            (true, false, true) => Err(format!(
+                "no model for patient: {} has no `{CURRENT_FILE}` file and no default model {} is \
+                 present (train one, or ask for a model by name)",
+                models_dir.join(patient).display(),
+                path.display()
+            )),
+            _ => Err(format!(
+                "unknown model {name:?}: {} does not exist",
+                path.display()
+            )),
+        };
     }
     let root = models_dir
         .canonicalize()
@@ -378,20 +390,12 @@ impl ModelCache {
     pub async fn get(&self, patient: &str, requested: &str) -> Result<ModelHandle, String> {
         let dir = self.models_dir.clone();
         let (patient_s, requested_s) = (patient.to_string(), requested.to_string());
-        let resolved = tokio::task::spawn_blocking(move || resolve(&dir, &patient_s, &requested_s))
-            .await
-            .map_err(|e| format!("model resolution task failed: {e}"))??;
-        if resolved.embedded && !self.embedded_default {
-            return Err(if requested.is_empty() {
-                missing_default(&self.models_dir, patient)
-            } else {
-                format!(
-                    "unknown model {:?}: {} does not exist",
-                    DEFAULT_MODEL,
-                    self.models_dir.join(DEFAULT_MODEL).display()
-                )
-            });
-        }
+        let embedded = self.embedded_default;
+        let resolved = tokio::task::spawn_blocking(move || {
+            resolve_with(&dir, &patient_s, &requested_s, embedded)
+        })
+        .await
+        .map_err(|e| format!("model resolution task failed: {e}"))??;
         self.load(resolved).await
     }
 
@@ -460,9 +464,16 @@ mod tests {
     fn resolution_is_safe_and_follows_current() {
         let d = tempfile::tempdir().unwrap();
         let m = d.path();
-        // No default file: the embedded default stands in, by either name.
+        // No default file: the embedded default stands in, by either name; refused without it.
         assert!(resolve(m, "p1", "").unwrap().embedded);
         assert!(resolve(m, "p1", "default").unwrap().embedded);
+        let err = resolve_with(m, "p1", "", false).unwrap_err();
+        assert!(err.contains("no default model"), "{err}");
+        let err = resolve_with(m, "p1", "default", false).unwrap_err();
+        assert!(
+            err.contains("unknown model") && err.contains("does not exist"),
+            "{err}"
+        );
         std::fs::write(m.join("default.onnx"), b"x").unwrap();
         assert!(!resolve(m, "p1", "").unwrap().embedded, "a file wins");
         assert_eq!(resolve(m, "p1", "").unwrap().name, "default.onnx");
