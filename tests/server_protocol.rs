@@ -615,6 +615,9 @@ impl Policy for FaultSwitch {
     fn id(&self) -> &str {
         self.real.id()
     }
+    fn backend(&self) -> Backend {
+        self.real.backend()
+    }
     fn predict(&self, windows: &[f32]) -> Result<Vec<f32>, ModelError> {
         if self.fail.load(Ordering::SeqCst) {
             return Err(ModelError::Backend {

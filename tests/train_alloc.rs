@@ -6,7 +6,7 @@
 
 mod alloc_util;
 
-use iart::train::kernels::kernel;
+use iart_core::kernels::kernel;
 use iart::train::lstm::{Dims, Workspace};
 
 #[global_allocator]

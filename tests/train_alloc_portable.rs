@@ -6,7 +6,7 @@
 
 mod alloc_util;
 
-use iart::train::kernels::{kernel, Kernel};
+use iart_core::kernels::{kernel, Kernel};
 
 #[global_allocator]
 static A: alloc_util::Counting = alloc_util::Counting;

@@ -11,10 +11,15 @@
 //! - [`control`]: the error-reduction law `Kp (x_d - x) - Kd xdot` and the choice of its target `x_d`.
 //! - [`sim`]: the simulated patient, therapists, override rule and the world that runs them together.
 //! - [`vec3`]: the small `[f64; 3]` helpers the others use.
+//! - [`kernels`] and [`fastmath`]: the LSTM's packed GEMM microkernels (AVX-512, AVX2+FMA, portable), its
+//!   cell step and vectorisable `exp`/`sigmoid`/`tanh`, shared by the trainer and the native inference
+//!   engine.
 
 pub mod control;
 pub mod curves;
+pub mod fastmath;
 pub mod features;
+pub mod kernels;
 pub mod sim;
 pub mod vec3;
 

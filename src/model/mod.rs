@@ -40,6 +40,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+mod native_backend;
 mod onnx;
 pub mod proto;
 mod reference;
@@ -49,6 +50,9 @@ mod tract_backend;
 #[cfg(feature = "ort")]
 mod ort_backend;
 
+pub use self::native_backend::{
+    agreement, Agreement, NativePolicy, CHECK_WINDOWS, NATIVE_CHUNK, NATIVE_TOLERANCE,
+};
 pub use self::onnx::{keys, onnx_bytes, read_meta, read_weights, write_onnx, FORMAT, OPSET};
 pub use self::reference::reference_forward;
 pub use self::synthetic::{synthetic_meta, synthetic_windows, SYNTHETIC_RC_MAX};
@@ -174,6 +178,8 @@ pub trait Policy: Send + Sync {
     fn meta(&self) -> &ModelMeta;
     /// `"<file stem>@<first 12 hex of sha256 of the file>"`.
     fn id(&self) -> &str;
+    /// The engine that runs it.
+    fn backend(&self) -> Backend;
     /// `windows`: n × window × 7 raw features, row-major `[n][t][f]` (rc may be +inf; the graph
     /// clamps it). Returns n probabilities. Any n ≥ 1 (chunked/padded internally to the backend's
     /// batch sizes); an empty slice gives an empty vector.
@@ -183,7 +189,10 @@ pub trait Policy: Send + Sync {
 /// Which inference engine runs a model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Backend {
-    /// tract (pure Rust, always available; the default).
+    /// The native engine ([`NativePolicy`]: the trainer's kernels on the file's weights), checked
+    /// against tract at load; the server's default.
+    Native,
+    /// tract (pure Rust, always available; the reference the native engine is checked against).
     Tract,
     /// ONNX Runtime via `ort` (cargo feature `ort`; library from `ORT_DYLIB_PATH`).
     Ort,
@@ -192,6 +201,7 @@ pub enum Backend {
 impl std::fmt::Display for Backend {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
+            Backend::Native => "native",
             Backend::Tract => "tract",
             Backend::Ort => "ort",
         })
@@ -202,10 +212,11 @@ impl std::str::FromStr for Backend {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
+            "native" => Ok(Backend::Native),
             "tract" => Ok(Backend::Tract),
             "ort" => Ok(Backend::Ort),
             other => Err(format!(
-                "unknown backend {other:?} (expected \"tract\" or \"ort\")"
+                "unknown backend {other:?} (expected \"native\", \"tract\" or \"ort\")"
             )),
         }
     }
@@ -224,6 +235,17 @@ pub fn load_policy_bytes(
     backend: Backend,
 ) -> Result<Arc<dyn Policy>, ModelError> {
     match backend {
+        Backend::Native => {
+            let reference = TractPolicy::from_bytes(path, bytes)?;
+            let native = NativePolicy::from_bytes(path, bytes, iart_core::kernels::kernel())?;
+            match native.checked(&reference) {
+                Ok(_) => Ok(Arc::new(native)),
+                Err(e) => {
+                    tracing::warn!("{e}; serving it on tract instead");
+                    Ok(Arc::new(reference))
+                }
+            }
+        }
         Backend::Tract => Ok(Arc::new(TractPolicy::from_bytes(path, bytes)?)),
         #[cfg(feature = "ort")]
         Backend::Ort => Ok(Arc::new(OrtPolicy::from_bytes(path, bytes)?)),
@@ -343,6 +365,19 @@ pub enum ModelError {
         path: PathBuf,
         /// `ORT_DYLIB_PATH` missing, or which library path failed and why.
         reason: String,
+    },
+    /// The native engine's probabilities for this model differ from tract's by more than
+    /// [`NATIVE_TOLERANCE`].
+    #[error("the native engine disagrees with tract on model {}: largest |Δp| {max_abs_diff:e} over {windows} windows ({flips} decisions flipped)", path.display())]
+    Disagrees {
+        /// The model file.
+        path: PathBuf,
+        /// Largest |p_native − p_tract|.
+        max_abs_diff: f32,
+        /// Windows decided differently.
+        flips: usize,
+        /// Windows compared.
+        windows: usize,
     },
     /// `Backend::Ort` was asked for but this build has no `ort` feature.
     #[error("cannot load {} with ONNX Runtime: this build of iart has no `ort` feature (rebuild with --features ort)", path.display())]

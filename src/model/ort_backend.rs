@@ -147,6 +147,10 @@ impl Policy for OrtPolicy {
         &self.id
     }
 
+    fn backend(&self) -> Backend {
+        Backend::Ort
+    }
+
     fn predict(&self, windows: &[f32]) -> Result<Vec<f32>, ModelError> {
         let n = window_count(&self.path, &self.meta, windows)?;
         let window_len = self.meta.window_len();

@@ -220,7 +220,110 @@ fn model_ort_backend_without_feature_is_refused() {
 
 #[test]
 fn model_backend_parses_from_str() {
+    assert_eq!("native".parse::<Backend>().unwrap(), Backend::Native);
     assert_eq!("tract".parse::<Backend>().unwrap(), Backend::Tract);
     assert_eq!("ort".parse::<Backend>().unwrap(), Backend::Ort);
     assert!("onnx".parse::<Backend>().unwrap_err().contains("onnx"));
+}
+
+/// The native engine on every kernel this CPU has (the portable one always) against the f64 reference,
+/// at batch sizes that cover one window, a partial pass, a full pass and a pass plus a remainder.
+fn check_native_agrees(hidden: usize, seed: u64) {
+    let weights = LstmWeights::random(hidden, 0.4, seed);
+    let meta = synthetic_meta(hidden, seed);
+    let windows = synthetic_windows(NATIVE_CHUNK + 9, meta.window, seed);
+    let expected: Vec<f32> = windows
+        .chunks_exact(meta.window_len())
+        .map(|w| reference_forward(&weights, &meta, w))
+        .collect();
+    let kernels: Vec<_> = iart_core::kernels::Kernel::available().collect();
+    assert!(kernels.contains(&iart_core::kernels::Kernel::Portable));
+    for kernel in kernels {
+        let native = NativePolicy::from_parts(
+            Path::new("n.onnx"),
+            "n@0".into(),
+            &weights,
+            meta.clone(),
+            kernel,
+        );
+        assert_eq!(native.backend(), Backend::Native);
+        for n in [1usize, 5, NATIVE_CHUNK, NATIVE_CHUNK + 9] {
+            let got = native.predict(&windows[..n * meta.window_len()]).unwrap();
+            assert_eq!(got.len(), n);
+            for (k, (g, e)) in got.iter().zip(&expected).enumerate() {
+                assert!(
+                    (g - e).abs() < 2e-5,
+                    "H={hidden} {kernel} n={n} window {k}: native {g} vs reference {e}"
+                );
+            }
+        }
+        assert!(native.predict(&[]).unwrap().is_empty());
+        let err = native.predict(&[0.0; 209]).unwrap_err().to_string();
+        assert!(err.contains("209") && err.contains("210"), "{err}");
+    }
+}
+
+#[test]
+fn native_engine_matches_the_reference_on_every_kernel_h8() {
+    check_native_agrees(8, 21);
+}
+
+#[test]
+fn native_engine_matches_the_reference_on_every_kernel_h100() {
+    check_native_agrees(100, 22);
+}
+
+#[test]
+fn loading_on_the_native_backend_checks_it_against_tract_and_keeps_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let weights = LstmWeights::random(16, 0.4, 5);
+    let meta = synthetic_meta(16, 5);
+    let path = write_tmp(&dir, "n.onnx", &weights, &meta);
+    let native = load_policy(&path, Backend::Native).unwrap();
+    let tract = load_policy(&path, Backend::Tract).unwrap();
+    assert_eq!(native.backend(), Backend::Native);
+    assert_eq!(native.id(), tract.id());
+    let a = agreement(
+        &*native,
+        &*tract,
+        &synthetic_windows(CHECK_WINDOWS, 30, 9),
+    )
+    .unwrap();
+    assert!(a.max_abs_diff <= NATIVE_TOLERANCE, "{a:?}");
+    assert_eq!(a.decision_flips, 0, "{a:?}");
+}
+
+#[test]
+fn a_native_engine_that_disagrees_with_tract_is_refused_with_the_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let weights = LstmWeights::random(16, 0.4, 6);
+    let meta = synthetic_meta(16, 6);
+    let path = write_tmp(&dir, "d.onnx", &weights, &meta);
+    let tract = TractPolicy::load(&path).unwrap();
+    // The same file on the native engine agrees…
+    let good = NativePolicy::load(&path).unwrap();
+    assert!(good.checked(&tract).is_ok());
+    // …an engine whose read-out is off by 0.5 in logit space does not.
+    let mut off = weights.clone();
+    off.b_out += 0.5;
+    let bad = NativePolicy::from_parts(
+        &path,
+        "d@bad".into(),
+        &off,
+        meta.clone(),
+        iart_core::kernels::Kernel::Portable,
+    );
+    let err = bad.checked(&tract).unwrap_err();
+    let ModelError::Disagrees {
+        max_abs_diff,
+        windows,
+        ..
+    } = err
+    else {
+        panic!("expected Disagrees, got {err}");
+    };
+    assert!(max_abs_diff > 0.01, "{max_abs_diff}");
+    assert_eq!(windows, CHECK_WINDOWS);
+    let msg = bad.checked(&tract).unwrap_err().to_string();
+    assert!(msg.contains("d.onnx") && msg.contains("disagrees with tract"), "{msg}");
 }

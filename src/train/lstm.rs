@@ -28,8 +28,10 @@
 
 use rand::Rng;
 
-use super::fastmath;
-use super::kernels::{self, Kernel};
+use iart_core::kernels::{self, Kernel};
+use iart_core::{fastmath, multiversion};
+
+pub use iart_core::kernels::cell_forward;
 
 /// Network dimensions: hidden size H, input size I, sequence length T.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -567,94 +569,6 @@ pub fn backward(
     loss
 }
 
-/// Defines `$name` calling `$imp` through an AVX-512 or AVX2 clone when the chosen kernel is that one
-/// (same operations, wider vectors; results are bit-identical because nothing is fused: the AVX2 clone
-/// does not enable FMA, and Rust never contracts a multiply and an add on its own).
-macro_rules! multiversion {
-    ($(#[$doc:meta])* fn $name:ident => $imp:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
-        $(#[$doc])*
-        #[allow(clippy::too_many_arguments)]
-        fn $name($($arg: $ty),*) {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx512f")]
-                #[allow(clippy::too_many_arguments)]
-                unsafe fn fast512($($arg: $ty),*) {
-                    $imp($($arg),*)
-                }
-                #[target_feature(enable = "avx2")]
-                #[allow(clippy::too_many_arguments)]
-                unsafe fn fast256($($arg: $ty),*) {
-                    $imp($($arg),*)
-                }
-                match kernels::kernel() {
-                    // SAFETY: the AVX-512 kernel is only chosen when the CPU has AVX-512F.
-                    Kernel::Avx512 => return unsafe { fast512($($arg),*) },
-                    // SAFETY: the AVX2+FMA kernel is only chosen when the CPU has AVX2 (and FMA).
-                    Kernel::Avx2Fma => return unsafe { fast256($($arg),*) },
-                    Kernel::Portable => {}
-                }
-            }
-            $imp($($arg),*)
-        }
-    };
-}
-
-/// One forward time step for every row of the batch: bias, gate activations, cell and hidden state.
-/// `gt` is `[B, 4H]` pre-activations (activated in place), `c_prev` the previous `[B, H]` cells (`None` at
-/// t = 0, i.e. zeros).
-#[inline(always)]
-fn cell_forward_impl(
-    gt: &mut [f32],
-    bias: &[f32],
-    c_prev: Option<&[f32]>,
-    ct: &mut [f32],
-    tct: &mut [f32],
-    ht: &mut [f32],
-    h: usize,
-) {
-    let g4 = 4 * h;
-    for (j, g) in gt.chunks_exact_mut(g4).enumerate() {
-        for (x, bias) in g.iter_mut().zip(bias) {
-            *x += bias;
-        }
-        let (sig, cand) = g.split_at_mut(3 * h);
-        fastmath::sigmoid_slice(sig);
-        fastmath::tanh_slice(cand);
-        let (gi, rest) = g.split_at(h);
-        let (go, rest) = rest.split_at(h);
-        let (gf, gc) = rest.split_at(h);
-        let c = &mut ct[j * h..(j + 1) * h];
-        match c_prev {
-            Some(cp) => {
-                let cp = &cp[j * h..(j + 1) * h];
-                for k in 0..h {
-                    c[k] = gf[k] * cp[k] + gi[k] * gc[k];
-                }
-            }
-            None => {
-                for k in 0..h {
-                    c[k] = gi[k] * gc[k];
-                }
-            }
-        }
-        let tc = &mut tct[j * h..(j + 1) * h];
-        let hh = &mut ht[j * h..(j + 1) * h];
-        for k in 0..h {
-            let v = fastmath::tanh(c[k]);
-            tc[k] = v;
-            hh[k] = go[k] * v;
-        }
-    }
-}
-
-multiversion!(
-    /// See [`cell_forward_impl`].
-    fn cell_forward => cell_forward_impl(
-        gt: &mut [f32], bias: &[f32], c_prev: Option<&[f32]>, ct: &mut [f32], tct: &mut [f32], ht: &mut [f32], h: usize,
-    )
-);
-
 /// One backward time step for every row: from `dh` (gradient w.r.t. h_t) and `dc` (w.r.t. c_t, carried from
 /// t + 1; updated in place to the gradient w.r.t. c_{t−1}) to the gate pre-activation gradients `dgt`.
 #[inline(always)]
@@ -1105,7 +1019,7 @@ mod tests {
             );
             let (mut c2, mut t2, mut h2) = (c1.clone(), t1.clone(), h1.clone());
             cell_forward(&mut g1, &bias, c_prev, &mut c1, &mut t1, &mut h1, h);
-            cell_forward_impl(&mut g2, &bias, c_prev, &mut c2, &mut t2, &mut h2, h);
+            iart_core::kernels::cell_forward_impl(&mut g2, &bias, c_prev, &mut c2, &mut t2, &mut h2, h);
             assert_eq!((&g1, &c1, &t1, &h1), (&g2, &c2, &t2, &h2), "forward");
 
             let dh = wave(rows * h, 0.29, 0.8);

@@ -21,9 +21,7 @@ pub mod augment;
 pub mod cli;
 pub mod committee;
 pub mod data;
-pub mod fastmath;
 pub mod fit;
-pub mod kernels;
 pub mod lstm;
 pub mod plot;
 

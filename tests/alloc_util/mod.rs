@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rand::SeedableRng;
 
 use iart::train::fit::{fit, single_threaded_gemm, FitData, FitSettings};
-use iart::train::kernels::Kernel;
+use iart_core::kernels::Kernel;
 use iart::train::lstm::{backward, forward, init_params, Adam, Dims, Workspace};
 use iart::train::{Dataset, Normalizer};
 

@@ -1,4 +1,5 @@
-//! CPU-specific fast paths of the LSTM kernels. Every product of a training step — the recurrent ones of
+//! CPU-specific fast paths of the LSTM kernels, shared by the trainer (`iart::train::lstm`) and the native
+//! inference engine (`iart::model`). Every product of a training step — the recurrent ones of
 //! each time step (`G_t += H_{t−1}·Rᵀ` forward, `dH_{t−1} = dG_t·R` backward: small `B × H × 4H` products
 //! run 2·(T−1) times per batch with the same `R`) and the once-per-batch input and weight-gradient ones —
 //! multiplies against an operand packed once per batch into 16-column panels ([`pack_panels`]), so nothing
@@ -8,8 +9,9 @@
 //! vectors) and a portable plain-Rust one that auto-vectorises for the baseline ISA and runs anywhere. All
 //! three sum in the same order ([`KC`]-deep blocks, each summed front to back), so the two FMA kernels
 //! agree bit for bit and the portable one differs only by rounding each product. The element-wise gate
-//! loops of `lstm` get an AVX-512 or AVX2 clone following the chosen kernel (same IEEE operations, no FMA
-//! contraction, so bit-identical to the portable build).
+//! loops ([`cell_forward`], and the trainer's backward step through [`multiversion!`]) get an AVX-512 or
+//! AVX2 clone following the chosen kernel (same IEEE operations, no FMA contraction, so bit-identical to
+//! the portable build).
 
 use std::fmt;
 
@@ -76,7 +78,7 @@ impl fmt::Display for Kernel {
     }
 }
 
-/// The kernel [`gemm_packed`] and [`super::lstm::Workspace::new`] use, chosen once per process: the
+/// The kernel [`gemm_packed`], the trainer's workspaces and the native engine use by default, chosen once per process: the
 /// fastest one the CPU supports, or the one `IART_KERNEL=portable|avx2|avx512` names if the CPU supports
 /// it (otherwise the request is ignored with a warning). `IART_NO_AVX512` (set to anything) rules out
 /// AVX-512, as it always has.
@@ -688,6 +690,95 @@ mod portable {
         }
     }
 }
+
+/// Defines `$name` calling `$imp` through an AVX-512 or AVX2 clone when the chosen kernel is that one
+/// (same operations, wider vectors; results are bit-identical because nothing is fused: the AVX2 clone
+/// does not enable FMA, and Rust never contracts a multiply and an add on its own).
+#[macro_export]
+macro_rules! multiversion {
+    ($(#[$doc:meta])* $vis:vis fn $name:ident => $imp:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
+        $(#[$doc])*
+        #[allow(clippy::too_many_arguments)]
+        $vis fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn fast512($($arg: $ty),*) {
+                    $imp($($arg),*)
+                }
+                #[target_feature(enable = "avx2")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn fast256($($arg: $ty),*) {
+                    $imp($($arg),*)
+                }
+                match $crate::kernels::kernel() {
+                    // SAFETY: the AVX-512 kernel is only chosen when the CPU has AVX-512F.
+                    $crate::kernels::Kernel::Avx512 => return unsafe { fast512($($arg),*) },
+                    // SAFETY: the AVX2+FMA kernel is only chosen when the CPU has AVX2 (and FMA).
+                    $crate::kernels::Kernel::Avx2Fma => return unsafe { fast256($($arg),*) },
+                    $crate::kernels::Kernel::Portable => {}
+                }
+            }
+            $imp($($arg),*)
+        }
+    };
+}
+
+/// One forward time step for every row of the batch: bias, gate activations, cell and hidden state.
+/// `gt` is `[B, 4H]` pre-activations (activated in place), `c_prev` the previous `[B, H]` cells (`None` at
+/// t = 0, i.e. zeros).
+#[inline(always)]
+pub fn cell_forward_impl(
+    gt: &mut [f32],
+    bias: &[f32],
+    c_prev: Option<&[f32]>,
+    ct: &mut [f32],
+    tct: &mut [f32],
+    ht: &mut [f32],
+    h: usize,
+) {
+    let g4 = 4 * h;
+    for (j, g) in gt.chunks_exact_mut(g4).enumerate() {
+        for (x, bias) in g.iter_mut().zip(bias) {
+            *x += bias;
+        }
+        let (sig, cand) = g.split_at_mut(3 * h);
+        crate::fastmath::sigmoid_slice(sig);
+        crate::fastmath::tanh_slice(cand);
+        let (gi, rest) = g.split_at(h);
+        let (go, rest) = rest.split_at(h);
+        let (gf, gc) = rest.split_at(h);
+        let c = &mut ct[j * h..(j + 1) * h];
+        match c_prev {
+            Some(cp) => {
+                let cp = &cp[j * h..(j + 1) * h];
+                for k in 0..h {
+                    c[k] = gf[k] * cp[k] + gi[k] * gc[k];
+                }
+            }
+            None => {
+                for k in 0..h {
+                    c[k] = gi[k] * gc[k];
+                }
+            }
+        }
+        let tc = &mut tct[j * h..(j + 1) * h];
+        let hh = &mut ht[j * h..(j + 1) * h];
+        for k in 0..h {
+            let v = crate::fastmath::tanh(c[k]);
+            tc[k] = v;
+            hh[k] = go[k] * v;
+        }
+    }
+}
+
+crate::multiversion!(
+    /// See [`cell_forward_impl`].
+    pub fn cell_forward => cell_forward_impl(
+        gt: &mut [f32], bias: &[f32], c_prev: Option<&[f32]>, ct: &mut [f32], tct: &mut [f32], ht: &mut [f32], h: usize,
+    )
+);
 
 #[cfg(test)]
 mod tests {
