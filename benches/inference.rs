@@ -1,7 +1,9 @@
-//! Inference cost per call for an H = 100, 30-sample model: tract, ONNX Runtime (feature `ort` with
-//! `ORT_DYLIB_PATH` set) and the plain-f64 reference forward, at batch 1 and 64. Criterion reports
-//! time per call; divide the batch-64 figures by 64 for time per window. Also times the batch
-//! sizes around the tract pad/single-window crossover (`PAD_CROSSOVER`).
+//! Inference cost per call for an H = 100, 30-sample model, in one run: the native engine on every kernel
+//! this CPU has (`native-avx512`, `native-avx2`, `native-portable`), tract, ONNX Runtime (feature `ort`
+//! with `ORT_DYLIB_PATH` set) and the plain-f64 reference forward, at batch 1, 30 and 64; then the shipped
+//! default model (the 80-unit committee) on native, tract and ort at batch 1. Criterion reports time per
+//! call and windows per second. Also times the batch sizes around the tract pad/single-window crossover
+//! (`PAD_CROSSOVER`).
 //!
 //! `cargo bench -p iart --bench inference [--features ort]`
 
@@ -11,8 +13,9 @@ use std::sync::Arc;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use iart::model::{
     load_policy, reference_forward, synthetic_meta, synthetic_windows, write_onnx, Backend,
-    LstmWeights, Policy,
+    LstmWeights, NativePolicy, Policy,
 };
+use iart_core::kernels::Kernel;
 
 const HIDDEN: usize = 100;
 
@@ -25,18 +28,9 @@ fn bench(c: &mut Criterion) {
     let windows = synthetic_windows(64, meta.window, 5);
     let wl = meta.window_len();
 
-    let mut policies: Vec<(&str, Arc<dyn Policy>)> = vec![(
-        "tract",
-        load_policy(&path, Backend::Tract).expect("tract load"),
-    )];
-    if cfg!(feature = "ort") && std::env::var_os("ORT_DYLIB_PATH").is_some() {
-        policies.push(("ort", load_policy(&path, Backend::Ort).expect("ort load")));
-    } else {
-        eprintln!("inference bench: ort skipped (needs --features ort and ORT_DYLIB_PATH)");
-    }
-
+    let policies = engines(&path);
     let mut group = c.benchmark_group("inference_h100");
-    for batch in [1usize, 64] {
+    for batch in [1usize, 30, 64] {
         let input = &windows[..batch * wl];
         group.throughput(Throughput::Elements(batch as u64));
         group.bench_with_input(BenchmarkId::new("reference", batch), &batch, |b, _| {
@@ -48,15 +42,31 @@ fn bench(c: &mut Criterion) {
             })
         });
         for (name, policy) in &policies {
-            group.bench_with_input(BenchmarkId::new(*name, batch), &batch, |b, _| {
+            group.bench_with_input(BenchmarkId::new(name.as_str(), batch), &batch, |b, _| {
                 b.iter(|| policy.predict(black_box(input)).expect("predict"))
             });
         }
     }
     group.finish();
 
+    // The shipped default model, one window at a time (what a session with its own model asks for).
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.onnx");
+    let mut group = c.benchmark_group("inference_default_model");
+    let one = &windows[..wl];
+    group.throughput(Throughput::Elements(1));
+    for (name, policy) in engines(&shipped) {
+        group.bench_function(name, |b| {
+            b.iter(|| policy.predict(black_box(one)).expect("predict"))
+        });
+    }
+    group.finish();
+
     // Where padding a remainder into one batch-64 run beats running it window by window.
-    let tract = &policies[0].1;
+    let tract = &policies
+        .iter()
+        .find(|(n, _)| n == "tract")
+        .expect("tract")
+        .1;
     let mut group = c.benchmark_group("tract_remainder_h100");
     for n in [8usize, 24, 32, 40] {
         let input = &windows[..n * wl];
@@ -66,6 +76,30 @@ fn bench(c: &mut Criterion) {
         });
     }
     group.finish();
+}
+
+/// Every engine that can run here for the model at `path`: native on each kernel, tract, and ort if built.
+fn engines(path: &std::path::Path) -> Vec<(String, Arc<dyn Policy>)> {
+    let bytes = std::fs::read(path).expect("read model");
+    let mut out: Vec<(String, Arc<dyn Policy>)> = Kernel::available()
+        .map(|k| {
+            let p = NativePolicy::from_bytes(path, &bytes, k).expect("native load");
+            (format!("native-{}", k.name()), Arc::new(p) as Arc<dyn Policy>)
+        })
+        .collect();
+    out.push((
+        "tract".into(),
+        load_policy(path, Backend::Tract).expect("tract load"),
+    ));
+    if cfg!(feature = "ort") && std::env::var_os("ORT_DYLIB_PATH").is_some() {
+        out.push((
+            "ort".into(),
+            load_policy(path, Backend::Ort).expect("ort load"),
+        ));
+    } else {
+        eprintln!("inference bench: ort skipped (needs --features ort and ORT_DYLIB_PATH)");
+    }
+    out
 }
 
 criterion_group! {
