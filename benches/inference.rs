@@ -84,7 +84,10 @@ fn engines(path: &std::path::Path) -> Vec<(String, Arc<dyn Policy>)> {
     let mut out: Vec<(String, Arc<dyn Policy>)> = Kernel::available()
         .map(|k| {
             let p = NativePolicy::from_bytes(path, &bytes, k).expect("native load");
-            (format!("native-{}", k.name()), Arc::new(p) as Arc<dyn Policy>)
+            (
+                format!("native-{}", k.name()),
+                Arc::new(p) as Arc<dyn Policy>,
+            )
         })
         .collect();
     out.push((

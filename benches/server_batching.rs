@@ -9,14 +9,15 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use futures::future::join_all;
 use iart::harness::model_util::write_random_model;
 use iart::model::{load_policy, synthetic_windows, Backend};
-use iart::server::models::ModelHandle;
+use iart::server::models::{InferencePool, ModelHandle};
 
 fn bench(c: &mut Criterion) {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("default.onnx");
     let (_, meta) = write_random_model(&path, 100, 30, 1).expect("write model");
     let policy = load_policy(&path, Backend::Tract).expect("load model");
-    let handle = ModelHandle::start(policy, "default.onnx".into(), 64, 1).expect("worker");
+    let pool = InferencePool::start(1, 64).expect("worker");
+    let handle = ModelHandle::new(policy, "default.onnx".into(), pool);
     let windows = synthetic_windows(64, meta.window, 3);
     let wl = meta.window_len();
     let per: Vec<Vec<f32>> = windows.chunks_exact(wl).map(|w| w.to_vec()).collect();

@@ -12,9 +12,9 @@ use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criteri
 use rand::SeedableRng;
 
 use iart::train::fit::{fit, single_threaded_gemm, FitData, FitSettings};
-use iart_core::kernels::Kernel;
 use iart::train::lstm::{backward, forward, init_params, Adam, Dims, Workspace};
 use iart::train::{Dataset, Normalizer};
+use iart_core::kernels::Kernel;
 
 const WINDOWS: usize = 3600;
 const WINDOW: usize = 30;

@@ -6,8 +6,8 @@
 
 mod alloc_util;
 
-use iart_core::kernels::kernel;
 use iart::train::lstm::{Dims, Workspace};
+use iart_core::kernels::kernel;
 
 #[global_allocator]
 static A: alloc_util::Counting = alloc_util::Counting;

@@ -143,7 +143,10 @@ impl NativePolicy {
         meta: ModelMeta,
         kernel: Kernel,
     ) -> Self {
-        assert!(kernel.supported(), "this CPU cannot run the {kernel} kernel");
+        assert!(
+            kernel.supported(),
+            "this CPU cannot run the {kernel} kernel"
+        );
         let (h, ni) = (weights.hidden, weights.input);
         assert_eq!(ni, N_FEATURES, "native engine: weights.input must be 7");
         let (k, g4) = (ni + h, 4 * h);
@@ -159,9 +162,7 @@ impl NativePolicy {
         }
         let mut packed = vec![0.0f32; kernels::packed_len(k, g4)];
         kernels::pack_panels(&stacked, k, g4, g4, 1, &mut packed);
-        let bias = (0..g4)
-            .map(|g| weights.b[g] + weights.b[g4 + g])
-            .collect();
+        let bias = (0..g4).map(|g| weights.b[g] + weights.b[g4 + g]).collect();
         let mut clamp = [f32::MAX; N_FEATURES];
         clamp[RC_INDEX] = meta.rc_max;
         NativePolicy {

@@ -283,12 +283,7 @@ fn loading_on_the_native_backend_checks_it_against_tract_and_keeps_it() {
     let tract = load_policy(&path, Backend::Tract).unwrap();
     assert_eq!(native.backend(), Backend::Native);
     assert_eq!(native.id(), tract.id());
-    let a = agreement(
-        &*native,
-        &*tract,
-        &synthetic_windows(CHECK_WINDOWS, 30, 9),
-    )
-    .unwrap();
+    let a = agreement(&*native, &*tract, &synthetic_windows(CHECK_WINDOWS, 30, 9)).unwrap();
     assert!(a.max_abs_diff <= NATIVE_TOLERANCE, "{a:?}");
     assert_eq!(a.decision_flips, 0, "{a:?}");
 }
@@ -325,5 +320,8 @@ fn a_native_engine_that_disagrees_with_tract_is_refused_with_the_figures() {
     assert!(max_abs_diff > 0.01, "{max_abs_diff}");
     assert_eq!(windows, CHECK_WINDOWS);
     let msg = bad.checked(&tract).unwrap_err().to_string();
-    assert!(msg.contains("d.onnx") && msg.contains("disagrees with tract"), "{msg}");
+    assert!(
+        msg.contains("d.onnx") && msg.contains("disagrees with tract"),
+        "{msg}"
+    );
 }

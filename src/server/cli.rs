@@ -65,15 +65,20 @@ pub struct ServeArgs {
     /// Close a connection that has not sent HELLO this long after connecting (PING does not count).
     #[arg(long, default_value = "5s", value_parser = parse_duration)]
     pub hello_timeout: Duration,
-    /// Inference backend: tract (built in) or ort (needs --features ort and ORT_DYLIB_PATH).
-    #[arg(long, default_value = "tract")]
+    /// Inference backend: native (built in; each model is checked against tract when loaded and served on
+    /// tract if they disagree), tract (built in), or ort (needs --features ort and ORT_DYLIB_PATH).
+    #[arg(long, default_value = "native")]
     pub backend: Backend,
     /// Most windows scored by one predict call (batching across sessions).
     #[arg(long, default_value_t = 64)]
     pub max_batch: usize,
-    /// Inference worker threads per loaded model.
-    #[arg(long, default_value_t = 1)]
+    /// Inference worker threads, shared by every model (default: one per core).
+    #[arg(long, default_value_t = crate::server::models::default_inference_threads())]
     pub inference_threads: usize,
+    /// Most megabytes of model files kept loaded; the least recently used model is released first (a
+    /// session using it keeps it).
+    #[arg(long, default_value_t = crate::server::models::DEFAULT_CACHE_BYTES >> 20)]
+    pub model_cache_mb: usize,
     /// Refuse patients without a `current` model when the models directory has no default.onnx, instead
     /// of serving the default model built into this binary.
     #[arg(long)]
@@ -124,6 +129,7 @@ impl ServeArgs {
             backend: self.backend,
             max_batch: self.max_batch,
             inference_threads: self.inference_threads,
+            model_cache_bytes: self.model_cache_mb << 20,
             embedded_default: !self.no_embedded_default,
             ..ServerConfig::default()
         })

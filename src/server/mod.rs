@@ -95,14 +95,16 @@ pub struct ServerConfig {
     /// A connection that has not opened a session with HELLO this long after it was accepted is closed
     /// (PING does not extend it).
     pub hello_timeout: Duration,
-    /// Inference engine for every model.
+    /// Inference engine for every model (native, checked against tract at load, by default).
     pub backend: Backend,
     /// How often buffered recording rows are written out.
     pub flush_interval: Duration,
     /// Most windows one `predict` call scores.
     pub max_batch: usize,
-    /// Worker threads per loaded model.
+    /// Inference worker threads, shared by every model (one per core by default).
     pub inference_threads: usize,
+    /// Most bytes of model files the model cache holds (least recently used out first).
+    pub model_cache_bytes: usize,
     /// Serve the default model built into the binary where `models_dir` has no `default.onnx`.
     pub embedded_default: bool,
 }
@@ -116,10 +118,11 @@ impl Default for ServerConfig {
             max_sessions: 1024,
             idle_timeout: Duration::from_secs(10),
             hello_timeout: Duration::from_secs(5),
-            backend: Backend::Tract,
+            backend: Backend::Native,
             flush_interval: Duration::from_secs(1),
             max_batch: 64,
-            inference_threads: 1,
+            inference_threads: models::default_inference_threads(),
+            model_cache_bytes: models::DEFAULT_CACHE_BYTES,
             embedded_default: true,
         }
     }
@@ -167,7 +170,7 @@ pub async fn run_with_cache(
         ),
     }
     let default = config.models_dir.join(DEFAULT_MODEL);
-    if models.is_cached(&default).await {
+    if models.is_cached(&default) {
         info!("default model {} preloaded", default.display());
     } else if default.is_file() {
         // Load it now so the first session does not pay for it, and so a broken default shows at start.

@@ -1,8 +1,9 @@
 //! Model selection, caching and off-reactor inference for the assist server: resolves HELLO's `model`
 //! (or the patient's current model, or the shipped default) to a file safely inside the models directory,
-//! loads each file once (cached by path and modification time, never per STATE), and runs it on a
-//! dedicated batching worker thread that drains up to `max_batch` pending windows from every session,
-//! makes one `predict` call for them all, and answers each request through a oneshot channel.
+//! loads each model once (cached by the sha-256 of its file, bounded by memory, never per STATE), and
+//! scores windows on a pool of inference threads shared by every model ([`InferencePool`]): a worker
+//! drains up to `max_batch` pending windows from every session, makes one `predict` call per model among
+//! them, and answers each request through a oneshot channel.
 //!
 //! # Resolution rules
 //! - Empty `model`: `models/<patient>/current` (a text file whose first line names a model file in that
@@ -22,7 +23,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{mpsc as std_mpsc, Arc, Mutex as StdMutex};
 use std::time::SystemTime;
 
-use tokio::sync::{oneshot, Mutex};
+use tokio::sync::oneshot;
 use tracing::{debug, error, info};
 
 use crate::model::{load_policy, load_policy_bytes, Backend, ModelMeta, Policy};
@@ -164,12 +165,57 @@ fn resolve_with(
     Ok(Resolved::file(path, name))
 }
 
-/// One window to score, and where to send the answer.
+/// One window to score, the model to score it on, and where to send the answer.
 struct Request {
+    policy: Arc<dyn Policy>,
     /// `window × 7` raw floats, oldest first.
     window: Vec<f32>,
     /// The session waiting for the probability (or the model's error message).
     reply: oneshot::Sender<Result<f32, String>>,
+}
+
+/// The server's inference threads, shared by every model: each worker takes what is queued (up to
+/// `max_batch` windows), groups the windows by model, and makes one `predict` call per model. So a
+/// hundred patients with a hundred models need no more threads than one patient, and windows that share
+/// a model are batched within one turn. Cloning is cheap; the workers exit when the last clone drops.
+#[derive(Clone)]
+pub struct InferencePool {
+    tx: std_mpsc::Sender<Request>,
+    threads: usize,
+}
+
+impl std::fmt::Debug for InferencePool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("InferencePool")
+            .field("threads", &self.threads)
+            .finish_non_exhaustive()
+    }
+}
+
+impl InferencePool {
+    /// Starts `threads` workers (at least one), each scoring up to `max_batch` windows per turn.
+    pub fn start(threads: usize, max_batch: usize) -> std::io::Result<Self> {
+        let threads = threads.max(1);
+        let (tx, rx) = std_mpsc::channel::<Request>();
+        let rx = Arc::new(StdMutex::new(rx));
+        for k in 0..threads {
+            let rx = rx.clone();
+            std::thread::Builder::new()
+                .name(format!("iart-infer-{k}"))
+                .spawn(move || worker(rx, max_batch.max(1)))?;
+        }
+        Ok(InferencePool { tx, threads })
+    }
+
+    /// Worker threads.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+}
+
+/// The default number of inference threads: one per core.
+pub fn default_inference_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 /// A loaded model shared by every session that uses it; cloning is cheap.
@@ -179,45 +225,25 @@ pub struct ModelHandle {
 }
 
 struct HandleInner {
-    /// `<stem>@<sha prefix>` from the policy, sent in WELCOME and written to the sidecar.
-    id: String,
     /// The file's name relative to the models directory.
     name: String,
-    /// Window, rate, threshold, rc_max of the model.
-    meta: ModelMeta,
-    /// Feeds the worker thread(s); when the last handle drops, the workers exit.
-    tx: std_mpsc::Sender<Request>,
+    /// The model (its id, `<stem>@<sha prefix>`, goes into WELCOME and the sidecar).
+    policy: Arc<dyn Policy>,
+    /// Where its windows are scored.
+    pool: InferencePool,
 }
 
 impl ModelHandle {
-    /// Starts `threads` batching workers for `policy` (each drains up to `max_batch` requests per call).
-    pub fn start(
-        policy: Arc<dyn Policy>,
-        name: String,
-        max_batch: usize,
-        threads: usize,
-    ) -> std::io::Result<Self> {
-        let (tx, rx) = std_mpsc::channel::<Request>();
-        let rx = Arc::new(StdMutex::new(rx));
-        for k in 0..threads.max(1) {
-            let (policy, rx) = (policy.clone(), rx.clone());
-            std::thread::Builder::new()
-                .name(format!("iart-infer-{}-{k}", policy.id()))
-                .spawn(move || worker(policy, rx, max_batch.max(1)))?;
+    /// `policy`, known as `name`, scored on `pool`.
+    pub fn new(policy: Arc<dyn Policy>, name: String, pool: InferencePool) -> Self {
+        ModelHandle {
+            inner: Arc::new(HandleInner { name, policy, pool }),
         }
-        Ok(ModelHandle {
-            inner: Arc::new(HandleInner {
-                id: policy.id().to_string(),
-                name,
-                meta: policy.meta().clone(),
-                tx,
-            }),
-        })
     }
 
     /// The policy id.
     pub fn id(&self) -> &str {
-        &self.inner.id
+        self.inner.policy.id()
     }
 
     /// The file's path relative to the models directory.
@@ -227,30 +253,38 @@ impl ModelHandle {
 
     /// The model's metadata.
     pub fn meta(&self) -> &ModelMeta {
-        &self.inner.meta
+        self.inner.policy.meta()
     }
 
-    /// Scores one window on the worker; the reactor only waits on a oneshot.
+    /// The engine that runs it.
+    pub fn backend(&self) -> Backend {
+        self.inner.policy.backend()
+    }
+
+    /// Scores one window on the pool; the reactor only waits on a oneshot.
     pub async fn infer(&self, window: Vec<f32>) -> Result<f32, String> {
         let (reply, rx) = oneshot::channel();
+        let policy = self.inner.policy.clone();
         self.inner
+            .pool
             .tx
-            .send(Request { window, reply })
+            .send(Request {
+                policy,
+                window,
+                reply,
+            })
             .map_err(|_| "inference worker has stopped".to_string())?;
         rx.await
             .map_err(|_| "inference worker dropped the request (it panicked?)".to_string())?
     }
 }
 
-/// The worker loop: block for one request, drain up to `max_batch - 1` more, one `predict`, reply to all.
-fn worker(
-    policy: Arc<dyn Policy>,
-    rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>,
-    max_batch: usize,
-) {
-    let window_len = policy.meta().window_len();
+/// The worker loop: block for one request, drain up to `max_batch - 1` more, then one `predict` per
+/// model among them, and reply to all.
+fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize) {
     let mut batch: Vec<Request> = Vec::with_capacity(max_batch);
-    let mut input: Vec<f32> = Vec::with_capacity(max_batch * window_len);
+    let mut group: Vec<Request> = Vec::with_capacity(max_batch);
+    let mut input: Vec<f32> = Vec::new();
     loop {
         {
             let Ok(rx) = rx.lock() else { return };
@@ -265,76 +299,150 @@ fn worker(
                 }
             }
         }
-        // A request of the wrong length would poison the whole batch; answer it alone.
-        let mut i = 0;
-        while i < batch.len() {
-            if batch[i].window.len() == window_len {
-                i += 1;
-            } else {
-                let r = batch.swap_remove(i);
-                let msg = format!(
-                    "window has {} floats, model needs {window_len}",
-                    r.window.len()
-                );
-                let _ = r.reply.send(Err(msg));
-            }
-        }
-        if batch.is_empty() {
-            continue;
-        }
-        input.clear();
-        for r in &batch {
-            input.extend_from_slice(&r.window);
-        }
-        let result =
-            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| policy.predict(&input)));
-        let result = match result {
-            Ok(Ok(p)) if p.len() == batch.len() => Ok(p),
-            Ok(Ok(p)) => Err(format!(
-                "model returned {} probabilities for {} windows",
-                p.len(),
-                batch.len()
-            )),
-            Ok(Err(e)) => Err(e.to_string()),
-            Err(_) => Err("model panicked during predict".to_string()),
-        };
-        match result {
-            Ok(p) => {
-                for (r, p) in batch.drain(..).zip(p) {
-                    let _ = r.reply.send(Ok(p));
+        while !batch.is_empty() {
+            // The first request's model, and every other request for the same model, in arrival order.
+            let key = Arc::as_ptr(&batch[0].policy) as *const ();
+            let mut i = 0;
+            while i < batch.len() {
+                if Arc::as_ptr(&batch[i].policy) as *const () == key {
+                    group.push(batch.remove(i));
+                } else {
+                    i += 1;
                 }
             }
-            Err(msg) => {
-                error!(
-                    model = policy.id(),
-                    n = batch.len(),
-                    "inference failed: {msg}"
-                );
-                for r in batch.drain(..) {
-                    let _ = r.reply.send(Err(msg.clone()));
-                }
+            score(&mut group, &mut input);
+        }
+    }
+    debug!("inference worker exiting");
+}
+
+/// One `predict` for `group` (requests for one model), replying to each; empties `group`.
+fn score(group: &mut Vec<Request>, input: &mut Vec<f32>) {
+    let policy = group[0].policy.clone();
+    let window_len = policy.meta().window_len();
+    // A request of the wrong length would poison the whole call; answer it alone.
+    group.retain_mut(|r| {
+        if r.window.len() == window_len {
+            return true;
+        }
+        let msg = format!(
+            "window has {} floats, model needs {window_len}",
+            r.window.len()
+        );
+        let (tx, _) = oneshot::channel();
+        let _ = std::mem::replace(&mut r.reply, tx).send(Err(msg));
+        false
+    });
+    if group.is_empty() {
+        return;
+    }
+    input.clear();
+    for r in group.iter() {
+        input.extend_from_slice(&r.window);
+    }
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| policy.predict(input)));
+    let result = match result {
+        Ok(Ok(p)) if p.len() == group.len() => Ok(p),
+        Ok(Ok(p)) => Err(format!(
+            "model returned {} probabilities for {} windows",
+            p.len(),
+            group.len()
+        )),
+        Ok(Err(e)) => Err(e.to_string()),
+        Err(_) => Err("model panicked during predict".to_string()),
+    };
+    match result {
+        Ok(p) => {
+            for (r, p) in group.drain(..).zip(p) {
+                let _ = r.reply.send(Ok(p));
+            }
+        }
+        Err(msg) => {
+            error!(
+                model = policy.id(),
+                n = group.len(),
+                "inference failed: {msg}"
+            );
+            for r in group.drain(..) {
+                let _ = r.reply.send(Err(msg.clone()));
             }
         }
     }
-    debug!(model = policy.id(), "inference worker exiting");
 }
 
-/// Loaded models keyed by path, reloaded when the file's modification time changes.
+/// A cached model: the policy, what it costs, and when a session last asked for it.
+struct Entry {
+    policy: Arc<dyn Policy>,
+    bytes: usize,
+    last_used: u64,
+}
+
+/// What the cache holds: loaded models by the sha-256 of their file, which file (and modification time)
+/// each path last resolved to, and the loads under way, so two HELLOs for one new model load it once.
+#[derive(Default)]
+struct CacheState {
+    by_hash: HashMap<[u8; 32], Entry>,
+    /// path → (mtime, hash) as last read, so an unchanged file is not read again.
+    paths: HashMap<PathBuf, (Option<SystemTime>, [u8; 32])>,
+    /// hash → the load in progress.
+    loading: HashMap<[u8; 32], Arc<tokio::sync::OnceCell<Arc<dyn Policy>>>>,
+    /// Sum of `Entry::bytes`.
+    total_bytes: usize,
+    /// Counter for `last_used`.
+    clock: u64,
+}
+
+impl CacheState {
+    fn touch(&mut self, hash: &[u8; 32]) -> Option<Arc<dyn Policy>> {
+        self.clock += 1;
+        let now = self.clock;
+        self.by_hash.get_mut(hash).map(|e| {
+            e.last_used = now;
+            e.policy.clone()
+        })
+    }
+
+    /// Drops least recently used models until the total is within `limit` (the newest always stays).
+    /// Sessions that hold an evicted model keep it; the next HELLO for it loads it again.
+    fn evict_to(&mut self, limit: usize) -> Vec<String> {
+        let mut evicted = Vec::new();
+        while self.total_bytes > limit && self.by_hash.len() > 1 {
+            let Some((&hash, _)) = self.by_hash.iter().min_by_key(|(_, e)| e.last_used) else {
+                break;
+            };
+            if let Some(e) = self.by_hash.remove(&hash) {
+                self.total_bytes -= e.bytes;
+                self.paths.retain(|_, (_, h)| *h != hash);
+                evicted.push(e.policy.id().to_string());
+            }
+        }
+        evicted
+    }
+}
+
+/// Loaded models, by content, bounded by memory (least recently used first out), reloaded when a file
+/// changes on disk; loads run outside the cache's lock, so a HELLO for a loaded model never waits behind
+/// another model's load.
 pub struct ModelCache {
     /// Where model names are resolved.
     models_dir: PathBuf,
-    /// tract or ONNX Runtime.
+    /// native, tract or ONNX Runtime.
     backend: Backend,
     /// Largest batch one `predict` call gets.
     max_batch: usize,
-    /// Worker threads per loaded model.
+    /// Inference worker threads (for every model together).
     threads: usize,
+    /// Most bytes of model files held at once.
+    max_bytes: usize,
     /// Serve [`EMBEDDED_DEFAULT`] where the models directory has no default.
     embedded_default: bool,
-    /// path → (mtime when loaded, handle). The async mutex is held across a load so two HELLOs for the
-    /// same new model load it once.
-    loaded: Mutex<HashMap<PathBuf, (Option<SystemTime>, ModelHandle)>>,
+    /// Started at the first load.
+    pool: StdMutex<Option<InferencePool>>,
+    state: StdMutex<CacheState>,
 }
+
+/// Default bound of the model cache: the summed size of the model files it holds.
+pub const DEFAULT_CACHE_BYTES: usize = 256 << 20;
 
 impl ModelCache {
     /// An empty cache.
@@ -344,8 +452,10 @@ impl ModelCache {
             backend,
             max_batch,
             threads,
+            max_bytes: DEFAULT_CACHE_BYTES,
             embedded_default: true,
-            loaded: Mutex::new(HashMap::new()),
+            pool: StdMutex::new(None),
+            state: StdMutex::new(CacheState::default()),
         }
     }
 
@@ -356,6 +466,12 @@ impl ModelCache {
         self
     }
 
+    /// The same cache, holding at most `bytes` of model files.
+    pub fn with_max_bytes(mut self, bytes: usize) -> Self {
+        self.max_bytes = bytes;
+        self
+    }
+
     /// An empty cache configured from a [`super::ServerConfig`].
     pub fn for_config(c: &super::ServerConfig) -> Self {
         let cache = Self::new(
@@ -363,7 +479,8 @@ impl ModelCache {
             c.backend,
             c.max_batch,
             c.inference_threads,
-        );
+        )
+        .with_max_bytes(c.model_cache_bytes);
         if c.embedded_default {
             cache
         } else {
@@ -376,14 +493,40 @@ impl ModelCache {
         self.embedded_default
     }
 
-    /// Whether `path` is loaded.
-    pub async fn is_cached(&self, path: &Path) -> bool {
-        self.loaded.lock().await.contains_key(path)
+    /// Whether the file at `path` was loaded and is still held.
+    pub fn is_cached(&self, path: &Path) -> bool {
+        let s = self.lock_state();
+        s.paths
+            .get(path)
+            .is_some_and(|(_, h)| s.by_hash.contains_key(h))
+    }
+
+    /// Models held, and the summed size of their files.
+    pub fn held(&self) -> (usize, usize) {
+        let s = self.lock_state();
+        (s.by_hash.len(), s.total_bytes)
     }
 
     /// The models directory.
     pub fn models_dir(&self) -> &Path {
         &self.models_dir
+    }
+
+    fn lock_state(&self) -> std::sync::MutexGuard<'_, CacheState> {
+        // A panic while holding the lock cannot leave the maps inconsistent in a way that matters more
+        // than refusing every later HELLO would.
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn pool(&self) -> Result<InferencePool, String> {
+        let mut pool = self.pool.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = &*pool {
+            return Ok(p.clone());
+        }
+        let p = InferencePool::start(self.threads, self.max_batch)
+            .map_err(|e| format!("cannot start inference workers: {e}"))?;
+        *pool = Some(p.clone());
+        Ok(p)
     }
 
     /// Resolves and loads (or reuses) the model for a HELLO; errors are ERROR 3 messages.
@@ -407,53 +550,121 @@ impl ModelCache {
         resolved: Resolved,
         policy: Arc<dyn Policy>,
     ) -> Result<ModelHandle, String> {
-        let mtime = std::fs::metadata(&resolved.path)
-            .and_then(|m| m.modified())
-            .ok();
-        let handle =
-            ModelHandle::start(policy, resolved.name.clone(), self.max_batch, self.threads)
-                .map_err(|e| format!("cannot start inference worker: {e}"))?;
-        self.loaded
-            .lock()
-            .await
-            .insert(resolved.path, (mtime, handle.clone()));
-        Ok(handle)
+        let (mtime, hash, bytes) = read_model(&resolved).await?;
+        self.hold(&resolved, mtime, hash, bytes, policy.clone());
+        Ok(ModelHandle::new(policy, resolved.name, self.pool()?))
+    }
+
+    fn hold(
+        &self,
+        resolved: &Resolved,
+        mtime: Option<SystemTime>,
+        hash: [u8; 32],
+        bytes: usize,
+        policy: Arc<dyn Policy>,
+    ) {
+        let mut s = self.lock_state();
+        s.paths.insert(resolved.path.clone(), (mtime, hash));
+        if s.by_hash.contains_key(&hash) {
+            s.touch(&hash);
+            return;
+        }
+        s.clock += 1;
+        let last_used = s.clock;
+        s.by_hash.insert(
+            hash,
+            Entry {
+                policy,
+                bytes,
+                last_used,
+            },
+        );
+        s.total_bytes += bytes;
+        for id in s.evict_to(self.max_bytes) {
+            info!(model = %id, "model cache full: least recently used model released");
+        }
     }
 
     /// Loads (or reuses) a resolved model file.
     pub async fn load(&self, resolved: Resolved) -> Result<ModelHandle, String> {
-        let mtime = std::fs::metadata(&resolved.path)
-            .and_then(|m| m.modified())
-            .ok();
-        let mut loaded = self.loaded.lock().await;
-        if let Some((t, h)) = loaded.get(&resolved.path) {
-            if *t == mtime {
-                return Ok(h.clone());
+        let mtime = modified(&resolved);
+        // Fast path: the path was read before, its file has not changed, and the model is still held.
+        let known = {
+            let mut s = self.lock_state();
+            match s.paths.get(&resolved.path).copied() {
+                Some((t, hash)) if t == mtime => s.touch(&hash),
+                _ => None,
             }
-            info!(model = %resolved.name, "model file changed on disk; reloading");
+        };
+        if let Some(policy) = known {
+            return Ok(ModelHandle::new(policy, resolved.name, self.pool()?));
         }
-        let (path, backend, embedded) = (resolved.path.clone(), self.backend, resolved.embedded);
-        let policy = tokio::task::spawn_blocking(move || {
-            if embedded {
-                load_policy_bytes(&path, EMBEDDED_DEFAULT, backend)
-            } else {
-                load_policy(&path, backend)
+        let (mtime, hash, bytes) = read_model(&resolved).await?;
+        let cell = {
+            let mut s = self.lock_state();
+            if let Some(policy) = s.touch(&hash) {
+                // The same content under another path, or a file touched but not changed.
+                s.paths.insert(resolved.path.clone(), (mtime, hash));
+                drop(s);
+                return Ok(ModelHandle::new(policy, resolved.name, self.pool()?));
             }
-        })
-        .await
-        .map_err(|e| format!("model load task failed: {e}"))?
-        .map_err(|e| format!("cannot load model {:?}: {e}", resolved.name))?;
-        let handle =
-            ModelHandle::start(policy, resolved.name.clone(), self.max_batch, self.threads)
-                .map_err(|e| format!("cannot start inference worker: {e}"))?;
-        let m = handle.meta();
+            s.loading.entry(hash).or_default().clone()
+        };
+        let backend = self.backend;
+        let (path, embedded) = (resolved.path.clone(), resolved.embedded);
+        let loaded = cell
+            .get_or_try_init(|| async move {
+                tokio::task::spawn_blocking(move || {
+                    if embedded {
+                        load_policy_bytes(&path, EMBEDDED_DEFAULT, backend)
+                    } else {
+                        load_policy(&path, backend)
+                    }
+                })
+                .await
+                .map_err(|e| format!("model load task failed: {e}"))?
+                .map_err(|e| e.to_string())
+            })
+            .await;
+        self.lock_state().loading.remove(&hash);
+        let policy = loaded
+            .map_err(|e| format!("cannot load model {:?}: {e}", resolved.name))?
+            .clone();
+        self.hold(&resolved, mtime, hash, bytes, policy.clone());
+        let m = policy.meta();
         info!(
-            model = %resolved.name, id = handle.id(), window = m.window, rate_hz = m.rate_hz,
-            threshold = m.threshold, hidden = m.hidden, backend = %self.backend, "model loaded"
+            model = %resolved.name, id = policy.id(), window = m.window, rate_hz = m.rate_hz,
+            threshold = m.threshold, hidden = m.hidden, backend = %policy.backend(), "model loaded"
         );
-        loaded.insert(resolved.path, (mtime, handle.clone()));
-        Ok(handle)
+        Ok(ModelHandle::new(policy, resolved.name, self.pool()?))
     }
+}
+
+/// The file's modification time (`None` for the embedded default or an unreadable file); one `stat`.
+fn modified(resolved: &Resolved) -> Option<SystemTime> {
+    if resolved.embedded {
+        return None;
+    }
+    std::fs::metadata(&resolved.path)
+        .and_then(|m| m.modified())
+        .ok()
+}
+
+/// The modification time, sha-256 and size of the model's bytes, read off the reactor.
+async fn read_model(resolved: &Resolved) -> Result<(Option<SystemTime>, [u8; 32], usize), String> {
+    use sha2::Digest;
+    let r = resolved.clone();
+    tokio::task::spawn_blocking(move || {
+        let mtime = modified(&r);
+        let bytes = if r.embedded {
+            EMBEDDED_DEFAULT.to_vec()
+        } else {
+            std::fs::read(&r.path).map_err(|e| format!("cannot read model {:?}: {e}", r.name))?
+        };
+        Ok((mtime, sha2::Sha256::digest(&bytes).into(), bytes.len()))
+    })
+    .await
+    .map_err(|e| format!("model read task failed: {e}"))?
 }
 
 #[cfg(test)]
@@ -502,5 +713,107 @@ mod tests {
             .contains("not a model file name"));
         std::fs::write(m.join("p1/current"), "v9").unwrap();
         assert!(resolve(m, "p1", "").unwrap_err().contains("does not exist"));
+    }
+}
+
+#[cfg(test)]
+mod cache_tests {
+    use super::*;
+    use crate::model::{synthetic_windows, write_onnx, LstmWeights};
+
+    fn write_model(dir: &Path, name: &str, seed: u64) -> PathBuf {
+        let path = dir.join(name);
+        let meta = crate::model::synthetic_meta(8, seed);
+        write_onnx(&path, &LstmWeights::random(8, 0.5, seed), &meta).unwrap();
+        path
+    }
+
+    fn resolved(path: &Path) -> Resolved {
+        Resolved::file(
+            path.to_path_buf(),
+            path.file_name().unwrap().to_string_lossy(),
+        )
+    }
+
+    #[tokio::test]
+    async fn one_pool_thread_answers_interleaved_windows_of_many_models_each_with_its_own_model() {
+        let d = tempfile::tempdir().unwrap();
+        let cache = ModelCache::new(d.path().into(), Backend::Native, 64, 1);
+        let mut handles = Vec::new();
+        for seed in 0..5 {
+            let path = write_model(d.path(), &format!("m{seed}.onnx"), seed);
+            handles.push(cache.load(resolved(&path)).await.unwrap());
+        }
+        let windows = synthetic_windows(40, 30, 7);
+        let wl = 30 * 7;
+        let mut calls = Vec::new();
+        for (k, w) in windows.chunks_exact(wl).enumerate() {
+            let h = handles[k % handles.len()].clone();
+            let w = w.to_vec();
+            calls.push(tokio::spawn(async move { h.infer(w).await }));
+        }
+        for (k, call) in calls.into_iter().enumerate() {
+            let got = call.await.unwrap().unwrap();
+            let h = &handles[k % handles.len()];
+            let want = h
+                .inner
+                .policy
+                .predict(&windows[k * wl..(k + 1) * wl])
+                .unwrap()[0];
+            assert_eq!(got, want, "window {k} on model {}", h.name());
+        }
+        assert_eq!(handles[0].inner.pool.threads(), 1);
+        let err = handles[0].infer(vec![0.0; 7]).await.unwrap_err();
+        assert!(err.contains("window has 7 floats"), "{err}");
+    }
+
+    #[tokio::test]
+    async fn a_full_cache_releases_the_least_recently_used_model_and_loads_it_again_on_demand() {
+        let d = tempfile::tempdir().unwrap();
+        let paths: Vec<PathBuf> = (0..3)
+            .map(|k| write_model(d.path(), &format!("m{k}.onnx"), k))
+            .collect();
+        let size = std::fs::metadata(&paths[0]).unwrap().len() as usize;
+        let cache =
+            ModelCache::new(d.path().into(), Backend::Tract, 64, 1).with_max_bytes(2 * size + 1);
+        let held_a = cache.load(resolved(&paths[0])).await.unwrap();
+        cache.load(resolved(&paths[1])).await.unwrap();
+        // Using m0 again makes m1 the least recently used one.
+        cache.load(resolved(&paths[0])).await.unwrap();
+        cache.load(resolved(&paths[2])).await.unwrap();
+        assert_eq!(cache.held(), (2, 2 * size));
+        assert!(cache.is_cached(&paths[0]) && cache.is_cached(&paths[2]));
+        assert!(
+            !cache.is_cached(&paths[1]),
+            "m1 was the least recently used"
+        );
+        // A session still holding an evicted model keeps scoring on it…
+        assert!(held_a.infer(synthetic_windows(1, 30, 1)).await.is_ok());
+        // …and the next HELLO for the evicted one loads it again.
+        let again = cache.load(resolved(&paths[1])).await.unwrap();
+        assert_eq!(again.name(), "m1.onnx");
+        assert!(cache.is_cached(&paths[1]));
+        assert_eq!(cache.held().0, 2);
+    }
+
+    #[tokio::test]
+    async fn the_same_model_under_two_names_is_loaded_once_and_a_changed_file_is_reloaded() {
+        let d = tempfile::tempdir().unwrap();
+        let a = write_model(d.path(), "a.onnx", 3);
+        let b = d.path().join("b.onnx");
+        std::fs::copy(&a, &b).unwrap();
+        let cache = ModelCache::new(d.path().into(), Backend::Native, 64, 1);
+        let ha = cache.load(resolved(&a)).await.unwrap();
+        let hb = cache.load(resolved(&b)).await.unwrap();
+        assert!(Arc::ptr_eq(&ha.inner.policy, &hb.inner.policy));
+        assert_eq!((ha.name(), hb.name()), ("a.onnx", "b.onnx"));
+        assert_eq!(cache.held().0, 1);
+        // A new model written over b (a later modification time) is a different model.
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        write_model(d.path(), "b.onnx", 4);
+        let hb2 = cache.load(resolved(&b)).await.unwrap();
+        assert!(!Arc::ptr_eq(&ha.inner.policy, &hb2.inner.policy));
+        assert_ne!(ha.id(), hb2.id());
+        assert_eq!(cache.held().0, 2);
     }
 }

@@ -1019,7 +1019,9 @@ mod tests {
             );
             let (mut c2, mut t2, mut h2) = (c1.clone(), t1.clone(), h1.clone());
             cell_forward(&mut g1, &bias, c_prev, &mut c1, &mut t1, &mut h1, h);
-            iart_core::kernels::cell_forward_impl(&mut g2, &bias, c_prev, &mut c2, &mut t2, &mut h2, h);
+            iart_core::kernels::cell_forward_impl(
+                &mut g2, &bias, c_prev, &mut c2, &mut t2, &mut h2, h,
+            );
             assert_eq!((&g1, &c1, &t1, &h1), (&g2, &c2, &t2, &h2), "forward");
 
             let dh = wave(rows * h, 0.29, 0.8);

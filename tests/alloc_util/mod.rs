@@ -8,9 +8,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rand::SeedableRng;
 
 use iart::train::fit::{fit, single_threaded_gemm, FitData, FitSettings};
-use iart_core::kernels::Kernel;
 use iart::train::lstm::{backward, forward, init_params, Adam, Dims, Workspace};
 use iart::train::{Dataset, Normalizer};
+use iart_core::kernels::Kernel;
 
 /// Counts every allocation and reallocation; install with `#[global_allocator]`.
 pub struct Counting;
