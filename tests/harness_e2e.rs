@@ -116,11 +116,60 @@ async fn load_runs_concurrent_sessions_without_missing_decisions() {
     assert_eq!((r.missing, r.errors), (0, 0));
     assert!(r.p50 <= r.p99 && r.p99 <= r.max && r.max > Duration::ZERO);
     assert!(
-        r.ping_p50 > Duration::ZERO && r.ping_p50 <= r.ping_p99,
-        "one PING per second per session"
+        r.ping_p50 > Duration::ZERO && r.ping_p50 <= r.ping_p99 && r.ping_p99 < Duration::MAX,
+        "PINGs on their own connection are answered"
     );
+    assert_eq!(r.stray, 0, "every reply matched its STATE's seq");
+    assert!((r.offered_per_sec - 240.0).abs() < 1e-9);
+    assert!(r.achieved_per_sec > 0.0 && r.send_lag_p99 < Duration::MAX);
     assert_eq!(r.window as usize, fx.meta.window);
     srv.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn distinct_patients_are_each_served_their_own_model() {
+    let fx = fixture();
+    for i in 0..3u64 {
+        iart::harness::model_util::register_random_model(
+            &fx.models,
+            &format!("pp{i}"),
+            8,
+            30,
+            100 + i,
+        )
+        .unwrap();
+    }
+    let srv = start(fx.config()).await;
+    let opts = LoadOptions {
+        addr: srv.addr.to_string(),
+        sessions: 3,
+        seconds: 1.0,
+        patient: "pp".into(),
+        distinct_patients: true,
+        server_pid: Some(std::process::id()),
+        ..LoadOptions::default()
+    };
+    let r = load(&opts).await.unwrap();
+    assert_eq!(r.sessions_ok, 3, "{:?}", r.failures);
+    assert_eq!((r.decisions, r.missing, r.stray), (90, 0, 0));
+    assert!(r.server_cpu_per_decision.is_some() && r.server_cpu_cores.is_some());
+    srv.shutdown().await;
+    // Each patient's recording names the model that served it: three patients, three models.
+    let mut models = std::collections::BTreeSet::new();
+    for i in 0..3 {
+        let dir = fx.data.join(format!("pp{i}"));
+        let sidecar = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.extension().is_some_and(|x| x == "json"))
+            .unwrap_or_else(|| panic!("no sidecar in {}", dir.display()));
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&sidecar).unwrap()).unwrap();
+        let model = v["model"].as_str().unwrap().to_string();
+        assert!(model.starts_with("v1@"), "{model}");
+        models.insert(model);
+    }
+    assert_eq!(models.len(), 3, "{models:?}");
 }
 
 #[tokio::test]

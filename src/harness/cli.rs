@@ -1,4 +1,4 @@
-//! `iart harness` flags: `replay`, `load` and `make-model`, each parsed into the library's options and run
+//! `iart harness` flags: `replay`, `load`, `make-model` and `make-models`, each parsed into the library's options and run
 //! on a tokio runtime built here, with results printed to stdout.
 
 use std::path::PathBuf;
@@ -9,7 +9,7 @@ use clap::{Args, Subcommand, ValueEnum};
 use iart_protocol::Mode;
 
 use super::load::{load, LoadOptions};
-use super::model_util::write_random_model;
+use super::model_util::{register_random_model, write_random_model};
 use super::replay::{replay_file, ReplayOptions, Speed};
 
 /// Session mode on the command line.
@@ -52,6 +52,9 @@ pub enum HarnessCommand {
     Load(LoadArgs),
     /// Write a seeded random-weight (UNTRAINED) model for tests and load measurement.
     MakeModel(MakeModelArgs),
+    /// Write N distinct random (UNTRAINED) models, one per patient `<prefix><i>`, each its patient's
+    /// current model in the registry (for `load --distinct-patients`).
+    MakeModels(MakeModelsArgs),
 }
 
 /// `iart harness replay`.
@@ -112,6 +115,35 @@ pub struct LoadArgs {
     /// Replies later than this (ms) are counted late.
     #[arg(long, default_value_t = 33.0)]
     pub late_ms: f64,
+    /// Session i is patient `<patient><i>`, with that patient's own current model (see make-models).
+    #[arg(long)]
+    pub distinct_patients: bool,
+    /// The server's process id: report its CPU time per decision (read from /proc).
+    #[arg(long)]
+    pub server_pid: Option<u32>,
+}
+
+/// `iart harness make-models`.
+#[derive(Debug, Clone, Args)]
+pub struct MakeModelsArgs {
+    /// How many patients (and models).
+    #[arg(long)]
+    pub count: usize,
+    /// The models directory to register them in.
+    #[arg(long, default_value = "models")]
+    pub models: PathBuf,
+    /// Patient ids are `<prefix><i>` for i in 0..count.
+    #[arg(long, default_value = "load")]
+    pub prefix: String,
+    /// LSTM hidden size.
+    #[arg(long, default_value_t = 80)]
+    pub hidden: usize,
+    /// Window length in samples.
+    #[arg(long, default_value_t = 30)]
+    pub window: usize,
+    /// Patient i's weights use seed `seed + i`.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 /// `iart harness make-model`.
@@ -170,9 +202,35 @@ pub fn run_harness(args: HarnessArgs) -> anyhow::Result<()> {
                 token: a.token,
                 late_ms: a.late_ms,
                 grace: Duration::from_secs(2),
+                distinct_patients: a.distinct_patients,
+                server_pid: a.server_pid,
             };
             let report = runtime()?.block_on(load(&opts))?;
             println!("{report}");
+            Ok(())
+        }
+        HarnessCommand::MakeModels(a) => {
+            anyhow::ensure!(a.count >= 1, "--count must be at least 1");
+            for i in 0..a.count {
+                let patient = format!("{}{i}", a.prefix);
+                let entry = register_random_model(
+                    &a.models,
+                    &patient,
+                    a.hidden,
+                    a.window,
+                    a.seed + i as u64,
+                )
+                .with_context(|| format!("patient {patient} in {}", a.models.display()))?;
+                if i + 1 == a.count || i < 2 {
+                    println!("{patient}: {} (current)", entry.file);
+                } else if i == 2 {
+                    println!("...");
+                }
+            }
+            println!(
+                "wrote {} random models (H={}, window={}): NOT trained models",
+                a.count, a.hidden, a.window
+            );
             Ok(())
         }
         HarnessCommand::MakeModel(a) => {

@@ -1,8 +1,10 @@
 //! `iart harness load`: N concurrent sessions, each streaming synthetic 30 Hz states to a live assist
-//! server over its own TCP connection, measuring every STATE→DECISION latency on the client side. The
-//! report gives decisions per second, p50/p99/max latency, the number of late replies (over `late_ms`)
-//! and of missing ones (a STATE with no reply within `grace` after the last send). Session start times are
-//! spread evenly over one sample period, as independent clients would be.
+//! server over its own TCP connection, measuring every STATE→DECISION latency on the client side. Each
+//! STATE has a scheduled instant and its latency counts from there (a sender held up by the server does
+//! not hide the wait); each reply is matched to its STATE by `seq`; a STATE with no reply within `grace`
+//! after the last is infinitely late in the percentiles. A PING connection of its own gives the transport
+//! baseline. With `distinct_patients`, session i is patient `<patient><i>` with that patient's own model.
+//! Session start times are spread evenly over one sample period, as independent clients would be.
 
 use std::fmt;
 use std::sync::Arc;
@@ -10,8 +12,7 @@ use std::time::Duration;
 
 use futures::{SinkExt, StreamExt};
 use iart_protocol::{Message, Mode, State};
-use tokio::sync::mpsc;
-use tokio::time::{Instant, MissedTickBehavior};
+use tokio::time::Instant;
 
 use super::client::{hello, Client};
 
@@ -38,6 +39,10 @@ pub struct LoadOptions {
     pub late_ms: f64,
     /// How long to wait for outstanding replies after the last STATE.
     pub grace: Duration,
+    /// Session i is patient `<patient><i>` (its own `models/<patient><i>/current`), not `patient`.
+    pub distinct_patients: bool,
+    /// The server's process id, to report its CPU time per decision from `/proc`.
+    pub server_pid: Option<u32>,
 }
 
 impl Default for LoadOptions {
@@ -53,6 +58,8 @@ impl Default for LoadOptions {
             token: String::new(),
             late_ms: 33.0,
             grace: Duration::from_secs(2),
+            distinct_patients: false,
+            server_pid: None,
         }
     }
 }
@@ -74,9 +81,21 @@ pub struct LoadReport {
     pub errors: u64,
     /// STATEs without any reply.
     pub missing: u64,
+    /// Replies whose `seq` matched no outstanding STATE (a duplicate or a wrong sequence number).
+    pub stray: u64,
+    /// STATEs per second asked for (sessions × rate).
+    pub offered_per_sec: f64,
+    /// STATEs per second actually sent.
+    pub achieved_per_sec: f64,
+    /// 99th percentile of how late a STATE left after its scheduled instant.
+    pub send_lag_p99: Duration,
+    /// The server's CPU use over the run, in cores (with `server_pid`).
+    pub server_cpu_cores: Option<f64>,
+    /// The server's CPU time per decision (with `server_pid`).
+    pub server_cpu_per_decision: Option<Duration>,
     /// Replies later than `late_ms`.
     pub late: u64,
-    /// Latency percentiles over every reply.
+    /// Latency percentiles over every STATE sent, a missing reply counting as `Duration::MAX`.
     pub p50: Duration,
     /// 99th percentile.
     pub p99: Duration,
@@ -88,8 +107,8 @@ pub struct LoadReport {
     pub elapsed: Duration,
     /// Decisions per second over `elapsed`.
     pub decisions_per_sec: f64,
-    /// PING→PONG round trip (no inference) p50, measured once a second in every session (half a period
-    /// after a STATE) under the same load: the baseline the STATE latency is compared with.
+    /// PING→PONG round trip (no inference) p50, every 100 ms on a connection of its own under the same
+    /// load: the baseline the STATE latency is compared with.
     pub ping_p50: Duration,
     /// PING→PONG p99.
     pub ping_p99: Duration,
@@ -109,40 +128,52 @@ impl fmt::Display for LoadReport {
         }
         writeln!(
             f,
-            "sent {} states, {} decisions, {} errors, {} missing in {:.2} s -> {:.0} decisions/s",
+            "offered {:.0} states/s, sent {:.0}/s (send lag p99 {}); {} states, {} decisions, {} errors, \
+             {} missing, {} stray in {:.2} s -> {:.0} decisions/s",
+            self.offered_per_sec,
+            self.achieved_per_sec,
+            ms(self.send_lag_p99),
             self.sent,
             self.decisions,
             self.errors,
             self.missing,
+            self.stray,
             self.elapsed.as_secs_f64(),
             self.decisions_per_sec
         )?;
-        let ms = |d: Duration| d.as_secs_f64() * 1e3;
         write!(
             f,
-            "STATE->DECISION latency: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, mean {:.3} ms; late {}",
+            "STATE->DECISION latency from the scheduled send (missing = infinite): p50 {}, p99 {}, max {}, \
+             mean of answered {}; late {}",
             ms(self.p50),
             ms(self.p99),
             ms(self.max),
             ms(self.mean),
             self.late
         )?;
-        let ratio = |a: Duration, b: Duration| {
-            if b.is_zero() {
-                f64::NAN
-            } else {
-                a.as_secs_f64() / b.as_secs_f64()
-            }
-        };
         write!(
             f,
-            "\nbaseline PING->PONG under the same load: p50 {:.3} ms, p99 {:.3} ms \
-             (STATE/PING ratio: p50 {:.2}x, p99 {:.2}x)",
+            "\nbaseline PING->PONG on its own connection under the same load: p50 {}, p99 {}",
             ms(self.ping_p50),
             ms(self.ping_p99),
-            ratio(self.p50, self.ping_p50),
-            ratio(self.p99, self.ping_p99)
-        )
+        )?;
+        if let (Some(cores), Some(per)) = (self.server_cpu_cores, self.server_cpu_per_decision) {
+            write!(
+                f,
+                "\nserver CPU: {cores:.2} cores, {:.0} µs per decision",
+                per.as_secs_f64() * 1e6
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// A duration in ms for the report, `inf` for a missing reply.
+fn ms(d: Duration) -> String {
+    if d == Duration::MAX {
+        "inf".into()
+    } else {
+        format!("{:.3} ms", d.as_secs_f64() * 1e3)
     }
 }
 
@@ -185,9 +216,26 @@ struct SessionResult {
     decisions: u64,
     errors: u64,
     missing: u64,
+    /// Replies whose `seq` matched no outstanding STATE of the session.
+    stray: u64,
+    /// STATE→reply, measured from each STATE's scheduled instant; a missing reply is `u32::MAX`.
     latencies_us: Vec<u32>,
-    ping_us: Vec<u32>,
+    /// How long after its scheduled instant each STATE left.
+    send_lag_us: Vec<u32>,
     window: u16,
+}
+
+fn micros(d: Duration) -> u32 {
+    d.as_micros().min(u32::MAX as u128 - 1) as u32
+}
+
+/// The patient id of session `i`.
+fn patient_of(opts: &LoadOptions, i: usize) -> String {
+    if opts.distinct_patients {
+        format!("{}{i}", opts.patient)
+    } else {
+        opts.patient.clone()
+    }
 }
 
 async fn one_session(
@@ -197,34 +245,32 @@ async fn one_session(
 ) -> Result<SessionResult, String> {
     let period = Duration::from_secs_f64(1.0 / opts.rate_hz);
     let offset = period.mul_f64(i as f64 / opts.sessions.max(1) as f64);
+    let patient = patient_of(&opts, i);
     let mut client = Client::connect(&opts.addr)
         .await
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| format!("session {i}: {e}"))?;
     let welcome = client
         .hello(hello(
             "iart-harness-load",
-            &opts.patient,
+            &patient,
             opts.mode,
             &opts.model,
             &opts.token,
         ))
         .await
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| format!("session {i} (patient {patient}): {e}"))?;
     let n = (opts.seconds * opts.rate_hz).round().max(1.0) as u32;
+    // STATE k is due at `first + k·period`, whenever the writer gets to send it: latency counts from
+    // there, so a writer held up by a slow server does not hide the delay (coordinated omission).
+    let first = start + offset;
+    let due = move |k: u32| first + period * k;
     let (mut sink, mut stream) = client.split();
-    // Send instants in send order (replies come in the same order); `true` marks a PING.
-    let (sent_tx, mut sent_rx) = mpsc::unbounded_channel::<(Instant, bool)>();
     let rate = opts.rate_hz;
-    // One PING per second of states: the transport baseline measured under the same load.
-    let ping_every = rate.round().max(1.0) as u32;
-    let pings = n / ping_every;
     let writer = tokio::spawn(async move {
-        let mut tick = tokio::time::interval_at(start + offset, period);
-        tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
-        let mut sent = 0u64;
+        let mut lag = Vec::with_capacity(n as usize);
         for k in 0..n {
-            tick.tick().await;
-            let now = Instant::now();
+            tokio::time::sleep_until(due(k)).await;
+            lag.push(micros(Instant::now().saturating_duration_since(due(k))));
             if sink
                 .send(Message::State(synthetic_state(i, k, rate)))
                 .await
@@ -232,68 +278,51 @@ async fn one_session(
             {
                 break;
             }
-            sent += 1;
-            let _ = sent_tx.send((now, false));
-            if (k + 1) % ping_every == 0 {
-                // Half a period later, when this STATE's reply should be back, so the PONG does not
-                // queue behind it: the bare transport-and-reactor round trip.
-                tokio::time::sleep(period / 2).await;
-                let now = Instant::now();
-                if sink.send(Message::Ping { nonce: k }).await.is_err() {
-                    break;
-                }
-                let _ = sent_tx.send((now, true));
-            }
         }
-        (sink, sent)
+        (sink, lag)
     });
 
     let mut r = SessionResult {
         window: welcome.window,
         ..Default::default()
     };
-    let deadline = start + offset + period * n + opts.grace;
-    loop {
+    let mut latency = vec![u32::MAX; n as usize];
+    let deadline = due(n) + opts.grace;
+    let mut answered = 0u32;
+    while answered < n {
         let msg = tokio::select! {
             m = stream.next() => m,
             _ = tokio::time::sleep_until(deadline) => break,
         };
         let Some(Ok(msg)) = msg else { break };
         let replied = Instant::now();
-        let is_pong = match msg {
-            Message::Decision(_) => {
+        let seq = match msg {
+            Message::Decision(d) => {
                 r.decisions += 1;
-                false
+                d.seq
             }
             Message::Error(e) if !e.is_fatal() => {
                 r.errors += 1;
-                false
+                e.seq
             }
-            Message::Pong { .. } => true,
             _ => break,
         };
-        let Some((t, was_ping)) = sent_rx.recv().await else {
-            break;
-        };
-        if was_ping != is_pong {
-            return Err(format!("session {i}: replies out of order"));
-        }
-        let us = replied
-            .saturating_duration_since(t)
-            .as_micros()
-            .min(u32::MAX as u128) as u32;
-        if is_pong {
-            r.ping_us.push(us);
-        } else {
-            r.latencies_us.push(us);
-        }
-        if r.decisions + r.errors == u64::from(n) && r.ping_us.len() as u32 == pings {
-            break;
+        match latency.get_mut(seq as usize) {
+            Some(slot) if *slot == u32::MAX => {
+                *slot = micros(replied.saturating_duration_since(due(seq)));
+                answered += 1;
+            }
+            _ => r.stray += 1,
         }
     }
-    let (mut sink, sent) = writer.await.map_err(|e| e.to_string())?;
-    r.sent = sent;
-    r.missing = sent.saturating_sub(r.decisions + r.errors);
+    let (mut sink, lag) = writer
+        .await
+        .map_err(|e| format!("session {i}: writer failed: {e}"))?;
+    r.sent = lag.len() as u64;
+    r.missing = r.sent.saturating_sub(u64::from(answered));
+    latency.truncate(lag.len());
+    r.latencies_us = latency;
+    r.send_lag_us = lag;
     // Close the session politely; its recording is the server's business.
     if sink.send(Message::Bye).await.is_ok() {
         let _ = tokio::time::timeout(Duration::from_secs(2), stream.next()).await;
@@ -301,12 +330,74 @@ async fn one_session(
     Ok(r)
 }
 
+/// PING→PONG round trips on a connection of their own (so they never queue behind a session's STATEs),
+/// every 100 ms until `until`; the transport-and-reactor baseline under the same load.
+async fn ping_monitor(opts: Arc<LoadOptions>, until: Instant) -> Result<Vec<u32>, String> {
+    let mut client = Client::connect(&opts.addr)
+        .await
+        .map_err(|e| format!("ping connection: {e}"))?;
+    client
+        .hello(hello(
+            "iart-harness-load-ping",
+            &format!("{}ping", opts.patient),
+            Mode::Assist,
+            &opts.model,
+            &opts.token,
+        ))
+        .await
+        .map_err(|e| format!("ping connection: {e}"))?;
+    let (mut sink, mut stream) = client.split();
+    let mut out = Vec::new();
+    let mut nonce = 0u32;
+    while Instant::now() < until {
+        let sent = Instant::now();
+        if sink.send(Message::Ping { nonce }).await.is_err() {
+            break;
+        }
+        loop {
+            match tokio::time::timeout(Duration::from_secs(2), stream.next()).await {
+                Ok(Some(Ok(Message::Pong { nonce: got }))) if got == nonce => {
+                    out.push(micros(sent.elapsed()));
+                    break;
+                }
+                Ok(Some(Ok(_))) => continue,
+                _ => {
+                    out.push(u32::MAX);
+                    break;
+                }
+            }
+        }
+        nonce += 1;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    if sink.send(Message::Bye).await.is_ok() {
+        let _ = tokio::time::timeout(Duration::from_secs(2), stream.next()).await;
+    }
+    Ok(out)
+}
+
+/// Nearest-rank percentile of sorted microseconds; `u32::MAX` (a missing reply) is infinitely late.
 fn percentile(sorted: &[u32], q: f64) -> Duration {
     if sorted.is_empty() {
         return Duration::ZERO;
     }
     let idx = ((sorted.len() as f64 * q).ceil() as usize).clamp(1, sorted.len()) - 1;
-    Duration::from_micros(u64::from(sorted[idx]))
+    match sorted[idx] {
+        u32::MAX => Duration::MAX,
+        us => Duration::from_micros(u64::from(us)),
+    }
+}
+
+/// CPU time (user + system, every thread) the process `pid` has used, from `/proc/<pid>/stat`.
+pub fn process_cpu_time(pid: u32) -> Option<Duration> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name: state is field 3, utime 14 and stime 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: u64 = f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then(|| Duration::from_secs_f64(ticks as f64 / hz as f64))
 }
 
 /// Runs the load described by `opts` against a live server.
@@ -321,14 +412,27 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
         "--seconds must be positive"
     );
     let opts = Arc::new(opts.clone());
-    // Give every session time to connect and say HELLO before the first tick.
-    let start = Instant::now() + Duration::from_millis(200 + opts.sessions as u64);
+    // Give every session time to connect and say HELLO before the first STATE is due.
+    let start = Instant::now() + Duration::from_millis(300 + 2 * opts.sessions as u64);
+    let end = start + Duration::from_secs_f64(opts.seconds);
+    let ping = tokio::spawn(ping_monitor(opts.clone(), end));
     let tasks: Vec<_> = (0..opts.sessions)
         .map(|i| tokio::spawn(one_session(i, opts.clone(), start)))
         .collect();
-    let mut report = LoadReport::default();
+    tokio::time::sleep_until(start).await;
+    let cpu_before = opts.server_pid.and_then(process_cpu_time);
+    let mut report = LoadReport {
+        offered_per_sec: opts.sessions as f64 * opts.rate_hz,
+        ..LoadReport::default()
+    };
     let mut all = Vec::new();
-    let mut all_ping = Vec::new();
+    let mut lags = Vec::new();
+    let fail = |report: &mut LoadReport, e: String| {
+        report.sessions_failed += 1;
+        if report.failures.len() < 5 {
+            report.failures.push(e);
+        }
+    };
     for t in tasks {
         match t.await {
             Ok(Ok(r)) => {
@@ -337,47 +441,59 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
                 report.decisions += r.decisions;
                 report.errors += r.errors;
                 report.missing += r.missing;
+                report.stray += r.stray;
                 report.window = r.window;
                 all.extend(r.latencies_us);
-                all_ping.extend(r.ping_us);
+                lags.extend(r.send_lag_us);
             }
-            Ok(Err(e)) => {
-                report.sessions_failed += 1;
-                if report.failures.len() < 5 {
-                    report.failures.push(e);
-                }
-            }
-            Err(e) => {
-                report.sessions_failed += 1;
-                if report.failures.len() < 5 {
-                    report.failures.push(format!("session task failed: {e}"));
-                }
-            }
+            Ok(Err(e)) => fail(&mut report, e),
+            Err(e) => fail(&mut report, format!("session task failed: {e}")),
         }
     }
     report.elapsed = Instant::now().saturating_duration_since(start);
+    if let (Some(pid), Some(before)) = (opts.server_pid, cpu_before) {
+        if let Some(after) = process_cpu_time(pid) {
+            let used = after.saturating_sub(before);
+            report.server_cpu_cores = Some(used.as_secs_f64() / report.elapsed.as_secs_f64());
+            if report.decisions > 0 {
+                report.server_cpu_per_decision = Some(used / report.decisions as u32);
+            }
+        }
+    }
     all.sort_unstable();
     let late_us = (opts.late_ms * 1e3) as u32;
-    report.late = all.iter().filter(|&&us| us > late_us).count() as u64;
+    report.late = all
+        .iter()
+        .filter(|&&us| us > late_us && us != u32::MAX)
+        .count() as u64;
     report.p50 = percentile(&all, 0.50);
     report.p99 = percentile(&all, 0.99);
-    report.max = all
-        .last()
-        .map_or(Duration::ZERO, |&us| Duration::from_micros(u64::from(us)));
-    if !all.is_empty() {
-        report.mean = Duration::from_micros(
-            all.iter().map(|&u| u64::from(u)).sum::<u64>() / all.len() as u64,
-        );
+    report.max = percentile(&all, 1.0);
+    let answered: Vec<u64> = all
+        .iter()
+        .filter(|&&u| u != u32::MAX)
+        .map(|&u| u64::from(u))
+        .collect();
+    if !answered.is_empty() {
+        report.mean = Duration::from_micros(answered.iter().sum::<u64>() / answered.len() as u64);
     }
-    all_ping.sort_unstable();
-    report.ping_p50 = percentile(&all_ping, 0.50);
-    report.ping_p99 = percentile(&all_ping, 0.99);
+    lags.sort_unstable();
+    report.send_lag_p99 = percentile(&lags, 0.99);
+    match ping.await {
+        Ok(Ok(mut p)) => {
+            p.sort_unstable();
+            report.ping_p50 = percentile(&p, 0.50);
+            report.ping_p99 = percentile(&p, 0.99);
+        }
+        // The baseline connection is not a session: its failure is reported, not counted.
+        Ok(Err(e)) => report.failures.push(e),
+        Err(e) => report.failures.push(format!("ping task failed: {e}")),
+    }
     let secs = report.elapsed.as_secs_f64();
-    report.decisions_per_sec = if secs > 0.0 {
-        report.decisions as f64 / secs
-    } else {
-        0.0
-    };
+    if secs > 0.0 {
+        report.decisions_per_sec = report.decisions as f64 / secs;
+        report.achieved_per_sec = report.sent as f64 / secs.min(opts.seconds).max(1e-9);
+    }
     Ok(report)
 }
 
@@ -392,6 +508,35 @@ mod tests {
         assert_eq!(percentile(&v, 0.99), Duration::from_micros(99));
         assert_eq!(percentile(&[7], 0.99), Duration::from_micros(7));
         assert_eq!(percentile(&[], 0.5), Duration::ZERO);
+    }
+
+    #[test]
+    fn a_missing_reply_is_infinitely_late_in_the_percentiles() {
+        // 98 answered within 1 ms, 2 never answered: p99 lands on a missing one.
+        let mut v: Vec<u32> = (1..=98).map(|k| k * 10).collect();
+        v.extend([u32::MAX, u32::MAX]);
+        v.sort_unstable();
+        assert_eq!(percentile(&v, 0.5), Duration::from_micros(500));
+        assert_eq!(percentile(&v, 0.99), Duration::MAX);
+        assert_eq!(ms(percentile(&v, 0.99)), "inf");
+        v.truncate(99);
+        v[98] = 2000;
+        assert_eq!(percentile(&v, 0.99), Duration::from_micros(2000));
+    }
+
+    #[test]
+    fn the_cpu_time_of_a_process_is_read_from_proc_and_grows_with_work() {
+        let me = std::process::id();
+        let before = process_cpu_time(me).expect("/proc/self/stat");
+        let t = std::time::Instant::now();
+        let mut x = 0u64;
+        while t.elapsed() < Duration::from_millis(300) {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+        }
+        std::hint::black_box(x);
+        let after = process_cpu_time(me).unwrap();
+        assert!(after > before, "{before:?} -> {after:?}");
+        assert!(process_cpu_time(u32::MAX).is_none());
     }
 
     #[test]

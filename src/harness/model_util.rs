@@ -46,3 +46,24 @@ pub fn write_random_model(
         .with_context(|| format!("cannot write model {}", path.display()))?;
     Ok((weights, meta))
 }
+
+/// Registers a random model as the next version of `patient` in `models_dir` and makes it current.
+pub fn register_random_model(
+    models_dir: &Path,
+    patient: &str,
+    hidden: usize,
+    window: usize,
+    seed: u64,
+) -> anyhow::Result<crate::registry::Entry> {
+    let reg = crate::registry::Registry::open(models_dir, patient)?;
+    let weights = random_weights(hidden, seed);
+    let meta = random_meta(hidden, window, seed);
+    let entry = reg.add(
+        &weights,
+        &meta,
+        "random",
+        None,
+        serde_json::json!({ "seed": seed, "trained": false }),
+    )?;
+    Ok(reg.promote(entry.version)?)
+}
