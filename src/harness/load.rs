@@ -10,8 +10,10 @@ use std::fmt;
 use std::sync::Arc;
 use std::time::Duration;
 
+use anyhow::Context;
 use futures::{SinkExt, StreamExt};
 use iart_protocol::{Message, Mode, State};
+use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 use super::client::{hello, Client};
@@ -83,6 +85,8 @@ pub struct LoadReport {
     pub missing: u64,
     /// Replies whose `seq` matched no outstanding STATE (a duplicate or a wrong sequence number).
     pub stray: u64,
+    /// Time to open every session (connect, HELLO, the server loading their models) before streaming.
+    pub setup: Duration,
     /// STATEs per second asked for (sessions × rate).
     pub offered_per_sec: f64,
     /// STATEs per second actually sent.
@@ -120,8 +124,10 @@ impl fmt::Display for LoadReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "sessions: {} ok, {} failed",
-            self.sessions_ok, self.sessions_failed
+            "sessions: {} ok, {} failed, opened in {:.2} s",
+            self.sessions_ok,
+            self.sessions_failed,
+            self.setup.as_secs_f64()
         )?;
         for m in &self.failures {
             writeln!(f, "  failure: {m}")?;
@@ -238,14 +244,40 @@ fn patient_of(opts: &LoadOptions, i: usize) -> String {
     }
 }
 
-async fn one_session(
-    i: usize,
-    opts: Arc<LoadOptions>,
+/// When each STATE is due: session i's sample k at `start + (k + i / sessions) · period`, so the
+/// sessions' samples are spread evenly over each period, as independent clients would be.
+#[derive(Debug, Clone, Copy)]
+struct Schedule {
     start: Instant,
-) -> Result<SessionResult, String> {
-    let period = Duration::from_secs_f64(1.0 / opts.rate_hz);
-    let offset = period.mul_f64(i as f64 / opts.sessions.max(1) as f64);
-    let patient = patient_of(&opts, i);
+    period: Duration,
+    sessions: usize,
+}
+
+impl Schedule {
+    fn due(&self, i: usize, k: u32) -> Instant {
+        self.start + self.period * k + self.period.mul_f64(i as f64 / self.sessions.max(1) as f64)
+    }
+}
+
+/// The pacer: one thread that sleeps (with the OS's fine-grained timer, not the runtime's millisecond
+/// wheel) until each STATE is due, in time order over every session, and tells that session's writer to
+/// send it.
+fn pace(schedule: Schedule, n: u32, ticks: Vec<mpsc::UnboundedSender<u32>>) {
+    for k in 0..n {
+        for (i, tx) in ticks.iter().enumerate() {
+            let due = schedule.due(i, k).into_std();
+            let now = std::time::Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+            let _ = tx.send(k);
+        }
+    }
+}
+
+/// Connects and says HELLO.
+async fn open_session(i: usize, opts: &LoadOptions) -> Result<(Client, u16), String> {
+    let patient = patient_of(opts, i);
     let mut client = Client::connect(&opts.addr)
         .await
         .map_err(|e| format!("session {i}: {e}"))?;
@@ -259,17 +291,35 @@ async fn one_session(
         ))
         .await
         .map_err(|e| format!("session {i} (patient {patient}): {e}"))?;
+    Ok((client, welcome.window))
+}
+
+/// One session: opens (and reports on `ready` when it has, or has failed to), waits for the schedule
+/// that starts once every session is open, then streams on the pacer's ticks.
+async fn one_session(
+    i: usize,
+    opts: Arc<LoadOptions>,
+    ready: mpsc::UnboundedSender<()>,
+    mut schedule: tokio::sync::watch::Receiver<Option<Schedule>>,
+    mut ticks: mpsc::UnboundedReceiver<u32>,
+) -> Result<SessionResult, String> {
+    let opened = open_session(i, &opts).await;
+    let _ = ready.send(());
+    let (client, window) = opened?;
+    let schedule = schedule
+        .wait_for(Option::is_some)
+        .await
+        .map_err(|_| format!("session {i}: the run was abandoned"))?
+        .expect("waited for Some");
     let n = (opts.seconds * opts.rate_hz).round().max(1.0) as u32;
-    // STATE k is due at `first + k·period`, whenever the writer gets to send it: latency counts from
+    // STATE k is due at `schedule.due(i, k)`, whenever the writer gets to send it: latency counts from
     // there, so a writer held up by a slow server does not hide the delay (coordinated omission).
-    let first = start + offset;
-    let due = move |k: u32| first + period * k;
+    let due = move |k: u32| schedule.due(i, k);
     let (mut sink, mut stream) = client.split();
     let rate = opts.rate_hz;
     let writer = tokio::spawn(async move {
         let mut lag = Vec::with_capacity(n as usize);
-        for k in 0..n {
-            tokio::time::sleep_until(due(k)).await;
+        while let Some(k) = ticks.recv().await {
             lag.push(micros(Instant::now().saturating_duration_since(due(k))));
             if sink
                 .send(Message::State(synthetic_state(i, k, rate)))
@@ -283,7 +333,7 @@ async fn one_session(
     });
 
     let mut r = SessionResult {
-        window: welcome.window,
+        window,
         ..Default::default()
     };
     let mut latency = vec![u32::MAX; n as usize];
@@ -412,16 +462,44 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
         "--seconds must be positive"
     );
     let opts = Arc::new(opts.clone());
-    // Give every session time to connect and say HELLO before the first STATE is due.
-    let start = Instant::now() + Duration::from_millis(300 + 2 * opts.sessions as u64);
-    let end = start + Duration::from_secs_f64(opts.seconds);
-    let ping = tokio::spawn(ping_monitor(opts.clone(), end));
+    let n = (opts.seconds * opts.rate_hz).round().max(1.0) as u32;
+    let (ready_tx, mut ready_rx) = mpsc::unbounded_channel();
+    let (go_tx, go_rx) = tokio::sync::watch::channel(None);
+    let mut senders = Vec::with_capacity(opts.sessions);
+    let opening = Instant::now();
     let tasks: Vec<_> = (0..opts.sessions)
-        .map(|i| tokio::spawn(one_session(i, opts.clone(), start)))
+        .map(|i| {
+            let (tx, rx) = mpsc::unbounded_channel();
+            senders.push(tx);
+            let (ready, go) = (ready_tx.clone(), go_rx.clone());
+            tokio::spawn(one_session(i, opts.clone(), ready, go, rx))
+        })
         .collect();
+    // Every session opens (and its model loads) before the first STATE is due: the figures are of the
+    // steady state, and the time to open them all is reported on its own.
+    for _ in 0..opts.sessions {
+        if ready_rx.recv().await.is_none() {
+            break;
+        }
+    }
+    let setup = opening.elapsed();
+    let start = Instant::now() + Duration::from_millis(50);
+    let end = start + Duration::from_secs_f64(opts.seconds);
+    let schedule = Schedule {
+        start,
+        period: Duration::from_secs_f64(1.0 / opts.rate_hz),
+        sessions: opts.sessions,
+    };
+    let _ = go_tx.send(Some(schedule));
+    let ping = tokio::spawn(ping_monitor(opts.clone(), end));
+    let pacer = std::thread::Builder::new()
+        .name("iart-load-pacer".into())
+        .spawn(move || pace(schedule, n, senders))
+        .context("cannot start the pacer thread")?;
     tokio::time::sleep_until(start).await;
     let cpu_before = opts.server_pid.and_then(process_cpu_time);
     let mut report = LoadReport {
+        setup,
         offered_per_sec: opts.sessions as f64 * opts.rate_hz,
         ..LoadReport::default()
     };
@@ -451,6 +529,7 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
         }
     }
     report.elapsed = Instant::now().saturating_duration_since(start);
+    let _ = tokio::task::spawn_blocking(move || pacer.join()).await;
     if let (Some(pid), Some(before)) = (opts.server_pid, cpu_before) {
         if let Some(after) = process_cpu_time(pid) {
             let used = after.saturating_sub(before);
