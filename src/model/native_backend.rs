@@ -3,7 +3,9 @@
 //! ([`iart_core::kernels`]: AVX-512, AVX2+FMA or portable, chosen at run time). Each time step is one
 //! product `[x_t, h_{t−1}] · [Wᵀ; Rᵀ]` over the whole batch against weights packed once at load, followed
 //! by the shared cell step, so a batch of one window costs 30 small products and nothing is allocated
-//! after the first call. tract stays the reference: [`NativePolicy::checked`] scores synthetic windows on
+//! after the first call. Hidden units that the recurrent matrix keeps apart (the members of a committee
+//! folded into one graph) run as separate small LSTMs whose read-outs add into one logit, so the zero
+//! blocks of a block-diagonal `R` cost nothing. tract stays the reference: [`NativePolicy::checked`] scores synthetic windows on
 //! both engines and refuses the native one when they disagree by more than [`NATIVE_TOLERANCE`].
 
 use std::path::{Path, PathBuf};
@@ -27,12 +29,10 @@ pub struct NativePolicy {
     id: String,
     meta: ModelMeta,
     kernel: Kernel,
-    hidden: usize,
-    /// `[Wᵀ; Rᵀ]` (`(7 + H) × 4H`) packed by [`kernels::pack_panels`].
-    packed: Vec<f32>,
-    /// `Wb + Rb` (`4H`).
-    bias: Vec<f32>,
-    w_out: Vec<f32>,
+    /// Independent groups of hidden units (one for a dense model; one per member for a committee).
+    blocks: Vec<Block>,
+    /// Largest block's hidden size.
+    widest: usize,
     b_out: f32,
     /// Per-feature upper clamp (`rc_max` for `rc`, `f32::MAX` elsewhere), mean and std.
     clamp: [f32; N_FEATURES],
@@ -50,10 +50,95 @@ impl std::fmt::Debug for NativePolicy {
     }
 }
 
+/// A group of hidden units whose recurrence never reads a unit outside the group: an LSTM of its own,
+/// whose read-out adds into the shared logit. A committee folded into one graph (block-diagonal `R`)
+/// splits into its members, so the engine does none of the zero blocks' arithmetic.
+struct Block {
+    /// Hidden size of the group.
+    h: usize,
+    /// `[Wᵀ; Rᵀ]` (`(7 + h) × 4h`) of the group, packed by [`kernels::pack_panels`].
+    packed: Vec<f32>,
+    /// `Wb + Rb` of the group (`4h`).
+    bias: Vec<f32>,
+    /// The group's read-out weights (`h`).
+    w_out: Vec<f32>,
+}
+
+/// The groups of hidden units that `R` connects (union-find over its non-zero entries), each sorted,
+/// in the order of their smallest unit.
+fn unit_groups(weights: &LstmWeights) -> Vec<Vec<usize>> {
+    fn root(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    let h = weights.hidden;
+    let mut parent: Vec<usize> = (0..h).collect();
+    for row in 0..4 * h {
+        let j = row % h;
+        for k in 0..h {
+            if weights.r[row * h + k] != 0.0 {
+                let (a, b) = (root(&mut parent, j), root(&mut parent, k));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut slot = vec![usize::MAX; h];
+    for j in 0..h {
+        let r = root(&mut parent, j);
+        if slot[r] == usize::MAX {
+            slot[r] = groups.len();
+            groups.push(Vec::new());
+        }
+        groups[slot[r]].push(j);
+    }
+    groups
+}
+
+impl Block {
+    fn new(weights: &LstmWeights, units: &[usize]) -> Self {
+        let (hh, ni, hb) = (weights.hidden, weights.input, units.len());
+        let (k, g4) = (ni + hb, 4 * hb);
+        // Column nn = g·h + a is gate g of local unit a, read from row g·H + units[a] of W, R and the
+        // biases: S[kk][nn] is W's column kk for kk < 7 and R's column units[kk − 7] after, so
+        // [x, h] · S is every gate of the group at once.
+        let mut stacked = vec![0.0f32; k * g4];
+        let mut bias = vec![0.0f32; g4];
+        for g in 0..4 {
+            for (a, &u) in units.iter().enumerate() {
+                let (nn, row) = (g * hb + a, g * hh + u);
+                for kk in 0..ni {
+                    stacked[kk * g4 + nn] = weights.w[row * ni + kk];
+                }
+                for (b, &v) in units.iter().enumerate() {
+                    stacked[(ni + b) * g4 + nn] = weights.r[row * hh + v];
+                }
+                bias[nn] = weights.b[row] + weights.b[4 * hh + row];
+            }
+        }
+        let mut packed = vec![0.0f32; kernels::packed_len(k, g4)];
+        kernels::pack_panels(&stacked, k, g4, g4, 1, &mut packed);
+        Block {
+            h: hb,
+            packed,
+            bias,
+            w_out: units.iter().map(|&u| weights.w_out[u]).collect(),
+        }
+    }
+}
+
 /// One pass's buffers for up to [`NATIVE_CHUNK`] windows.
 struct Scratch {
-    /// `[B, 7 + H]`: this step's normalised sample, then the previous hidden state.
+    /// `[T, B, 7]`: the normalised samples.
+    xn: Vec<f32>,
+    /// `[B]`: the logit, summed over the blocks.
+    z: Vec<f32>,
+    /// `[B, 7 + h]`: this step's normalised sample, then the previous hidden state.
     a: Vec<f32>,
+
     /// `[B, 4H]` gate pre-activations, activated in place.
     gates: Vec<f32>,
     /// Cell states of the previous and the current step, `[B, H]` each.
@@ -65,9 +150,11 @@ struct Scratch {
 }
 
 impl Scratch {
-    fn new(h: usize) -> Self {
+    fn new(h: usize, window: usize) -> Self {
         let b = NATIVE_CHUNK;
         Scratch {
+            xn: vec![0.0; window * b * N_FEATURES],
+            z: vec![0.0; b],
             a: vec![0.0; b * (N_FEATURES + h)],
             gates: vec![0.0; b * 4 * h],
             cell: [vec![0.0; b * h], vec![0.0; b * h]],
@@ -147,22 +234,15 @@ impl NativePolicy {
             kernel.supported(),
             "this CPU cannot run the {kernel} kernel"
         );
-        let (h, ni) = (weights.hidden, weights.input);
-        assert_eq!(ni, N_FEATURES, "native engine: weights.input must be 7");
-        let (k, g4) = (ni + h, 4 * h);
-        // S[kk][nn] = W[nn][kk] for kk < 7, R[nn][kk − 7] after: [x, h] · S is every gate at once.
-        let mut stacked = vec![0.0f32; k * g4];
-        for nn in 0..g4 {
-            for kk in 0..ni {
-                stacked[kk * g4 + nn] = weights.w[nn * ni + kk];
-            }
-            for kk in 0..h {
-                stacked[(ni + kk) * g4 + nn] = weights.r[nn * h + kk];
-            }
-        }
-        let mut packed = vec![0.0f32; kernels::packed_len(k, g4)];
-        kernels::pack_panels(&stacked, k, g4, g4, 1, &mut packed);
-        let bias = (0..g4).map(|g| weights.b[g] + weights.b[g4 + g]).collect();
+        assert_eq!(
+            weights.input, N_FEATURES,
+            "native engine: weights.input must be 7"
+        );
+        let blocks: Vec<Block> = unit_groups(weights)
+            .iter()
+            .map(|units| Block::new(weights, units))
+            .collect();
+        let widest = blocks.iter().map(|b| b.h).max().unwrap_or(1);
         let mut clamp = [f32::MAX; N_FEATURES];
         clamp[RC_INDEX] = meta.rc_max;
         NativePolicy {
@@ -170,14 +250,17 @@ impl NativePolicy {
             id,
             meta,
             kernel,
-            hidden: h,
-            packed,
-            bias,
-            w_out: weights.w_out.clone(),
+            blocks,
+            widest,
             b_out: weights.b_out,
             clamp,
             scratch: Mutex::new(Vec::new()),
         }
+    }
+
+    /// Hidden sizes of the independent groups the engine runs (one entry for a dense model).
+    pub fn block_sizes(&self) -> Vec<usize> {
+        self.blocks.iter().map(|b| b.h).collect()
     }
 
     /// The kernel its products run on.
@@ -204,16 +287,32 @@ impl NativePolicy {
 
     /// Scores `b ≤ NATIVE_CHUNK` windows (`b × T × 7` raw floats) into `out`.
     fn pass(&self, s: &mut Scratch, windows: &[f32], b: usize, out: &mut Vec<f32>) {
-        let (h, t_len) = (self.hidden, self.meta.window);
-        let (k, g4) = (N_FEATURES + h, 4 * h);
-        let win = t_len * N_FEATURES;
-        for t in 0..t_len {
+        let win = self.meta.window * N_FEATURES;
+        for t in 0..self.meta.window {
             for j in 0..b {
                 let src = &windows[j * win + t * N_FEATURES..j * win + (t + 1) * N_FEATURES];
-                let row = &mut s.a[j * k..(j + 1) * k];
+                let dst = &mut s.xn[(t * b + j) * N_FEATURES..(t * b + j + 1) * N_FEATURES];
                 for f in 0..N_FEATURES {
-                    row[f] = (src[f].min(self.clamp[f]) - self.meta.mean[f]) / self.meta.std[f];
+                    dst[f] = (src[f].min(self.clamp[f]) - self.meta.mean[f]) / self.meta.std[f];
                 }
+            }
+        }
+        s.z[..b].fill(self.b_out);
+        for block in &self.blocks {
+            self.run_block(block, s, b);
+        }
+        out.extend(s.z[..b].iter().map(|z| 1.0 / (1.0 + (-z).exp())));
+    }
+
+    /// Runs one block over the normalised windows in `s.xn` and adds its read-out to `s.z`.
+    fn run_block(&self, block: &Block, s: &mut Scratch, b: usize) {
+        let h = block.h;
+        let (k, g4) = (N_FEATURES + h, 4 * h);
+        for t in 0..self.meta.window {
+            for j in 0..b {
+                let row = &mut s.a[j * k..(j + 1) * k];
+                row[..N_FEATURES]
+                    .copy_from_slice(&s.xn[(t * b + j) * N_FEATURES..(t * b + j + 1) * N_FEATURES]);
                 if t == 0 {
                     row[N_FEATURES..].fill(0.0);
                 } else {
@@ -229,7 +328,7 @@ impl NativePolicy {
                 k,
                 1,
                 8 * k,
-                &self.packed,
+                &block.packed,
                 false,
                 &mut s.gates,
                 g4,
@@ -242,7 +341,7 @@ impl NativePolicy {
             };
             cell_forward(
                 &mut s.gates[..b * g4],
-                &self.bias,
+                &block.bias,
                 (t > 0).then(|| &c_prev[..b * h]),
                 &mut c_cur[..b * h],
                 &mut s.tcell[..b * h],
@@ -250,10 +349,9 @@ impl NativePolicy {
                 h,
             );
         }
-        for j in 0..b {
+        for (j, z) in s.z[..b].iter_mut().enumerate() {
             let hj = &s.hid[j * h..(j + 1) * h];
-            let z = self.b_out + hj.iter().zip(&self.w_out).map(|(a, w)| a * w).sum::<f32>();
-            out.push(1.0 / (1.0 + (-z).exp()));
+            *z += hj.iter().zip(&block.w_out).map(|(a, w)| a * w).sum::<f32>();
         }
     }
 }
@@ -278,7 +376,7 @@ impl Policy for NativePolicy {
             return Ok(out);
         }
         let taken = self.scratch.lock().ok().and_then(|mut v| v.pop());
-        let mut s = taken.unwrap_or_else(|| Scratch::new(self.hidden));
+        let mut s = taken.unwrap_or_else(|| Scratch::new(self.widest, self.meta.window));
         let win = self.meta.window_len();
         for chunk in windows.chunks(NATIVE_CHUNK * win) {
             self.pass(&mut s, chunk, chunk.len() / win, &mut out);

@@ -325,3 +325,60 @@ fn a_native_engine_that_disagrees_with_tract_is_refused_with_the_figures() {
         "{msg}"
     );
 }
+
+#[test]
+fn a_block_diagonal_recurrence_runs_as_separate_members_and_still_matches_the_reference() {
+    let (h, members) = (24usize, 3usize);
+    let mut weights = LstmWeights::random(h, 0.4, 31);
+    let size = h / members;
+    for row in 0..4 * h {
+        for k in 0..h {
+            if (row % h) / size != k / size {
+                weights.r[row * h + k] = 0.0;
+            }
+        }
+    }
+    let meta = synthetic_meta(h, 31);
+    let windows = synthetic_windows(20, meta.window, 31);
+    for kernel in iart_core::kernels::Kernel::available() {
+        let native = NativePolicy::from_parts(
+            Path::new("c.onnx"),
+            "c@0".into(),
+            &weights,
+            meta.clone(),
+            kernel,
+        );
+        assert_eq!(native.block_sizes(), vec![size; members]);
+        let got = native.predict(&windows).unwrap();
+        for (k, (g, w)) in got
+            .iter()
+            .zip(windows.chunks_exact(meta.window_len()))
+            .enumerate()
+        {
+            let e = reference_forward(&weights, &meta, w);
+            assert!(
+                (g - e).abs() < 2e-5,
+                "{kernel} window {k}: native {g} vs reference {e}"
+            );
+        }
+    }
+    // A dense model is one block.
+    let dense = NativePolicy::from_parts(
+        Path::new("d.onnx"),
+        "d@0".into(),
+        &LstmWeights::random(h, 0.4, 32),
+        meta,
+        iart_core::kernels::Kernel::Portable,
+    );
+    assert_eq!(dense.block_sizes(), vec![h]);
+}
+
+#[test]
+fn the_shipped_committee_runs_as_its_five_members_and_agrees_with_tract() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.onnx");
+    let native = NativePolicy::load(&path).unwrap();
+    assert_eq!(native.block_sizes(), vec![16; 5]);
+    let tract = TractPolicy::load(&path).unwrap();
+    let a = native.checked(&tract).unwrap();
+    assert_eq!(a.decision_flips, 0, "{a:?}");
+}
