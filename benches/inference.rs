@@ -1,7 +1,7 @@
 //! Inference cost per call for an H = 100, 30-sample model, in one run: the native engine on every kernel
 //! this CPU has (`native-avx512`, `native-avx2`, `native-portable`), tract, ONNX Runtime (feature `ort`
 //! with `ORT_DYLIB_PATH` set) and the plain-f64 reference forward, at batch 1, 30 and 64; then the shipped
-//! default model (the 80-unit committee) on native, tract and ort at batch 1. Criterion reports time per
+//! default model (the 5 × 16 committee) on the same engines at the same batch sizes. Criterion reports time per
 //! call and windows per second. Also times the batch sizes around the tract pad/single-window crossover
 //! (`PAD_CROSSOVER`).
 //!
@@ -49,15 +49,19 @@ fn bench(c: &mut Criterion) {
     }
     group.finish();
 
-    // The shipped default model, one window at a time (what a session with its own model asks for).
+    // The shipped default model (the 5 × 16 committee): one window is what a session with its own model
+    // asks for.
     let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.onnx");
+    let shipped_engines = engines(&shipped);
     let mut group = c.benchmark_group("inference_default_model");
-    let one = &windows[..wl];
-    group.throughput(Throughput::Elements(1));
-    for (name, policy) in engines(&shipped) {
-        group.bench_function(name, |b| {
-            b.iter(|| policy.predict(black_box(one)).expect("predict"))
-        });
+    for batch in [1usize, 30, 64] {
+        let input = &windows[..batch * wl];
+        group.throughput(Throughput::Elements(batch as u64));
+        for (name, policy) in &shipped_engines {
+            group.bench_with_input(BenchmarkId::new(name.as_str(), batch), &batch, |b, _| {
+                b.iter(|| policy.predict(black_box(input)).expect("predict"))
+            });
+        }
     }
     group.finish();
 
