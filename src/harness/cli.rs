@@ -135,9 +135,13 @@ pub struct MakeModelsArgs {
     /// Patient ids are `<prefix><i>` for i in 0..count.
     #[arg(long, default_value = "load")]
     pub prefix: String,
-    /// LSTM hidden size.
+    /// LSTM hidden size (of the whole committee).
     #[arg(long, default_value_t = 80)]
     pub hidden: usize,
+    /// Committee members the hidden units are split into (block-diagonal recurrence, as `iart train`
+    /// writes; 1 = one dense LSTM).
+    #[arg(long, default_value_t = 5)]
+    pub members: usize,
     /// Window length in samples.
     #[arg(long, default_value_t = 30)]
     pub window: usize,
@@ -211,12 +215,19 @@ pub fn run_harness(args: HarnessArgs) -> anyhow::Result<()> {
         }
         HarnessCommand::MakeModels(a) => {
             anyhow::ensure!(a.count >= 1, "--count must be at least 1");
+            anyhow::ensure!(
+                a.members >= 1 && a.hidden % a.members == 0,
+                "--hidden {} must split evenly into --members {}",
+                a.hidden,
+                a.members
+            );
             for i in 0..a.count {
                 let patient = format!("{}{i}", a.prefix);
                 let entry = register_random_model(
                     &a.models,
                     &patient,
                     a.hidden,
+                    a.members,
                     a.window,
                     a.seed + i as u64,
                 )
@@ -228,8 +239,8 @@ pub fn run_harness(args: HarnessArgs) -> anyhow::Result<()> {
                 }
             }
             println!(
-                "wrote {} random models (H={}, window={}): NOT trained models",
-                a.count, a.hidden, a.window
+                "wrote {} random models (H={} in {} members, window={}): NOT trained models",
+                a.count, a.hidden, a.members, a.window
             );
             Ok(())
         }

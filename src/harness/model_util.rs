@@ -47,23 +47,40 @@ pub fn write_random_model(
     Ok((weights, meta))
 }
 
-/// Registers a random model as the next version of `patient` in `models_dir` and makes it current.
+/// Random weights shaped like a committee of `members` equal LSTMs folded into one (what `iart train`
+/// writes): the recurrent matrix is zero outside the members' diagonal blocks. `members = 1` is dense.
+pub fn random_committee_weights(hidden: usize, members: usize, seed: u64) -> LstmWeights {
+    let mut w = random_weights(hidden, seed);
+    let size = hidden.div_ceil(members.max(1));
+    for row in 0..4 * hidden {
+        for k in 0..hidden {
+            if (row % hidden) / size != k / size {
+                w.r[row * hidden + k] = 0.0;
+            }
+        }
+    }
+    w
+}
+
+/// Registers a random model (a committee of `members`, see [`random_committee_weights`]) as the next
+/// version of `patient` in `models_dir` and makes it current.
 pub fn register_random_model(
     models_dir: &Path,
     patient: &str,
     hidden: usize,
+    members: usize,
     window: usize,
     seed: u64,
 ) -> anyhow::Result<crate::registry::Entry> {
     let reg = crate::registry::Registry::open(models_dir, patient)?;
-    let weights = random_weights(hidden, seed);
+    let weights = random_committee_weights(hidden, members, seed);
     let meta = random_meta(hidden, window, seed);
     let entry = reg.add(
         &weights,
         &meta,
         "random",
         None,
-        serde_json::json!({ "seed": seed, "trained": false }),
+        serde_json::json!({ "seed": seed, "members": members, "trained": false }),
     )?;
     Ok(reg.promote(entry.version)?)
 }
