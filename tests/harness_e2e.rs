@@ -134,6 +134,7 @@ async fn distinct_patients_are_each_served_their_own_model() {
             &fx.models,
             &format!("pp{i}"),
             8,
+            2,
             30,
             100 + i,
         )
