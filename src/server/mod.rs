@@ -1,6 +1,6 @@
 //! The iART assist server (`iart serve`): a tokio TCP server that speaks protocol v1 (`PROTOCOL.md`) to
 //! Unity tasks and harnesses, keeps one [`session::Session`] per connection, scores full windows with the
-//! patient's ONNX model on batching worker threads off the reactor, answers every STATE with exactly one
+//! patient's ONNX model on a pool of batching inference threads off the reactor, answers every STATE with exactly one
 //! DECISION or non-fatal ERROR in order, and records every accepted sample to `data/<patient>/<session>.csv`
 //! with a JSON sidecar.
 //!
@@ -43,21 +43,22 @@
 //!   alone.
 //! - Shutdown: stop accepting, tell every handler, let in-flight replies finish, close every recording
 //!   (flush + fsync + sidecar), then return.
-//! - Inference: one batching worker thread per loaded model (`--inference-threads` for more); it blocks
+//! - Inference: one pool of `--inference-threads` workers (one per core) for every model; a worker blocks
 //!   for a request, drains up to `--max-batch` (64) more from every session, and makes one `predict`
-//!   call. Each session has at most one window in flight (replies are in order), so the queue is bounded
+//!   call per model among them, on the native engine by default (`--backend native|tract|ort`). Each session has at most one window in flight (replies are in order), so the queue is bounded
 //!   by the number of sessions. A panic or error inside `predict` is ERROR 8 for exactly those STATEs.
 //!
 //! # `iart serve`
 //! ```text
 //! iart serve [--addr 127.0.0.1:5555] [--models models/] [--data data/] [--token-file PATH]
-//!            [--max-sessions 1024] [--idle-timeout 10s] [--hello-timeout 5s] [--backend tract|ort]
-//!            [--max-batch 64] [--inference-threads 1] [--threads 0]
+//!            [--max-sessions 1024] [--idle-timeout 10s] [--hello-timeout 5s] [--backend native|tract|ort]
+//!            [--max-batch 64] [--inference-threads <cores>] [--model-cache-mb 256] [--threads 0]
 //! ```
 //! `--idle-timeout` takes seconds (`10`, `10s`) or milliseconds (`500ms`); `--threads 0` = one tokio
 //! worker per core; `RUST_LOG` sets the log level (default `info`: one line per session open and close).
-//! Measure with `iart harness make-model --out M/default.onnx` (seeded random weights, untrained),
-//! `iart serve --models M`, then `iart harness load --sessions N --rate 30 --seconds 10`.
+//! Measure with `iart harness make-models --count N --models M` (seeded random weights, untrained, one
+//! model per patient), `iart serve --models M`, then `iart harness load --sessions N --rate 30 --seconds 10
+//! --distinct-patients`.
 
 pub mod cli;
 mod handler;
