@@ -4,8 +4,9 @@
 //! (`rc` clamp, then `(x − mean)/std`), so the exported model reproduces the trainer's own outputs.
 //!
 //! # Layout
-//! - [`fastmath`]: vectorisable `exp` / `sigmoid` / `tanh` with a tested error bound.
-//! - [`kernels`]: packed recurrent GEMMs (AVX-512, AVX2+FMA, portable) chosen at run time.
+//! The packed GEMM microkernels (AVX-512, AVX2+FMA, portable, chosen at run time), the cell step and the
+//! vectorisable `exp`/`sigmoid`/`tanh` live in [`iart_core::kernels`] and [`iart_core::fastmath`], shared
+//! with the native inference engine.
 //! - [`lstm`]: forward, BPTT backward, loss, Keras-style init and Adam on preallocated workspaces.
 //! - [`data`]: [`Dataset`] (windows, targets, weights), label semantics, input checks, [`Normalizer`].
 //! - [`fit`]: the data-parallel mini-batch loop with early stopping.
