@@ -20,6 +20,7 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{mpsc as std_mpsc, Arc, Mutex as StdMutex};
 use std::time::SystemTime;
 
@@ -182,7 +183,17 @@ struct Request {
 pub struct InferencePool {
     tx: std_mpsc::Sender<Request>,
     threads: usize,
+    /// Requests sent to the workers and not yet answered.
+    busy: Arc<AtomicUsize>,
+    /// Live [`ModelHandle`]s on this pool: one per session.
+    handles: Arc<AtomicUsize>,
 }
+
+/// Up to this many sessions per inference thread, a native model that few sessions share is scored on the
+/// session's own task while the pool is idle (see [`ModelHandle::infer`]).
+pub const INLINE_SESSIONS_PER_THREAD: usize = 200;
+/// A model shared by more sessions than this goes to the pool, where their windows batch.
+pub const INLINE_MAX_SHARING: usize = 4;
 
 impl std::fmt::Debug for InferencePool {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -198,13 +209,19 @@ impl InferencePool {
         let threads = threads.max(1);
         let (tx, rx) = std_mpsc::channel::<Request>();
         let rx = Arc::new(StdMutex::new(rx));
+        let busy = Arc::new(AtomicUsize::new(0));
         for k in 0..threads {
-            let rx = rx.clone();
+            let (rx, busy) = (rx.clone(), busy.clone());
             std::thread::Builder::new()
                 .name(format!("iart-infer-{k}"))
-                .spawn(move || worker(rx, max_batch.max(1)))?;
+                .spawn(move || worker(rx, max_batch.max(1), &busy))?;
         }
-        Ok(InferencePool { tx, threads })
+        Ok(InferencePool {
+            tx,
+            threads,
+            busy,
+            handles: Arc::new(AtomicUsize::new(0)),
+        })
     }
 
     /// Worker threads.
@@ -233,9 +250,16 @@ struct HandleInner {
     pool: InferencePool,
 }
 
+impl Drop for HandleInner {
+    fn drop(&mut self) {
+        self.pool.handles.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
 impl ModelHandle {
     /// `policy`, known as `name`, scored on `pool`.
     pub fn new(policy: Arc<dyn Policy>, name: String, pool: InferencePool) -> Self {
+        pool.handles.fetch_add(1, Ordering::AcqRel);
         ModelHandle {
             inner: Arc::new(HandleInner { name, policy, pool }),
         }
@@ -261,10 +285,37 @@ impl ModelHandle {
         self.inner.policy.backend()
     }
 
-    /// Scores one window on the pool; the reactor only waits on a oneshot.
+    /// Whether [`ModelHandle::infer`] would score a window on the caller's task now.
+    pub fn scores_inline(&self) -> bool {
+        let pool = &self.inner.pool;
+        let light =
+            pool.handles.load(Ordering::Acquire) <= INLINE_SESSIONS_PER_THREAD * pool.threads;
+        // The cache holds one reference and every session's handle one more.
+        let sharing = Arc::strong_count(&self.inner.policy).saturating_sub(1);
+        light
+            && sharing <= INLINE_MAX_SHARING
+            && self.inner.policy.backend() == Backend::Native
+            && pool.busy.load(Ordering::Acquire) == 0
+    }
+
+    /// Scores one window. A native model (tens of µs) that at most [`INLINE_MAX_SHARING`] sessions share,
+    /// so that its windows would not batch anyway, is scored right here while the pool is idle and the
+    /// server has at most [`INLINE_SESSIONS_PER_THREAD`] sessions per inference thread: that saves the two
+    /// thread hand-offs that dominate a lone session's latency and a patient's own model's CPU. Otherwise
+    /// the window goes to the pool, where it can share a `predict` with other sessions' windows and keeps
+    /// the reactor free, and the session's task only waits on a oneshot.
     pub async fn infer(&self, window: Vec<f32>) -> Result<f32, String> {
+        let pool = &self.inner.pool;
+        if self.scores_inline() {
+            let policy = &*self.inner.policy;
+            if let Some(msg) = length_error(window.len(), policy) {
+                return Err(msg);
+            }
+            return checked_predict(policy, &window, 1).map(|p| p[0]);
+        }
         let (reply, rx) = oneshot::channel();
         let policy = self.inner.policy.clone();
+        pool.busy.fetch_add(1, Ordering::AcqRel);
         self.inner
             .pool
             .tx
@@ -273,7 +324,10 @@ impl ModelHandle {
                 window,
                 reply,
             })
-            .map_err(|_| "inference worker has stopped".to_string())?;
+            .map_err(|_| {
+                pool.busy.fetch_sub(1, Ordering::AcqRel);
+                "inference worker has stopped".to_string()
+            })?;
         rx.await
             .map_err(|_| "inference worker dropped the request (it panicked?)".to_string())?
     }
@@ -281,7 +335,7 @@ impl ModelHandle {
 
 /// The worker loop: block for one request, drain up to `max_batch - 1` more, then one `predict` per
 /// model among them, and reply to all.
-fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize) {
+fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize, busy: &AtomicUsize) {
     let mut batch: Vec<Request> = Vec::with_capacity(max_batch);
     let mut group: Vec<Request> = Vec::with_capacity(max_batch);
     let mut input: Vec<f32> = Vec::new();
@@ -310,7 +364,9 @@ fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize) {
                     i += 1;
                 }
             }
+            let n = group.len();
             score(&mut group, &mut input);
+            busy.fetch_sub(n, Ordering::AcqRel);
         }
     }
     debug!("inference worker exiting");
@@ -319,19 +375,14 @@ fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize) {
 /// One `predict` for `group` (requests for one model), replying to each; empties `group`.
 fn score(group: &mut Vec<Request>, input: &mut Vec<f32>) {
     let policy = group[0].policy.clone();
-    let window_len = policy.meta().window_len();
     // A request of the wrong length would poison the whole call; answer it alone.
-    group.retain_mut(|r| {
-        if r.window.len() == window_len {
-            return true;
+    group.retain_mut(|r| match length_error(r.window.len(), &*policy) {
+        None => true,
+        Some(msg) => {
+            let (tx, _) = oneshot::channel();
+            let _ = std::mem::replace(&mut r.reply, tx).send(Err(msg));
+            false
         }
-        let msg = format!(
-            "window has {} floats, model needs {window_len}",
-            r.window.len()
-        );
-        let (tx, _) = oneshot::channel();
-        let _ = std::mem::replace(&mut r.reply, tx).send(Err(msg));
-        false
     });
     if group.is_empty() {
         return;
@@ -340,34 +391,43 @@ fn score(group: &mut Vec<Request>, input: &mut Vec<f32>) {
     for r in group.iter() {
         input.extend_from_slice(&r.window);
     }
-    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| policy.predict(input)));
-    let result = match result {
-        Ok(Ok(p)) if p.len() == group.len() => Ok(p),
-        Ok(Ok(p)) => Err(format!(
-            "model returned {} probabilities for {} windows",
-            p.len(),
-            group.len()
-        )),
-        Ok(Err(e)) => Err(e.to_string()),
-        Err(_) => Err("model panicked during predict".to_string()),
-    };
-    match result {
+    match checked_predict(&*policy, input, group.len()) {
         Ok(p) => {
             for (r, p) in group.drain(..).zip(p) {
                 let _ = r.reply.send(Ok(p));
             }
         }
         Err(msg) => {
-            error!(
-                model = policy.id(),
-                n = group.len(),
-                "inference failed: {msg}"
-            );
             for r in group.drain(..) {
                 let _ = r.reply.send(Err(msg.clone()));
             }
         }
     }
+}
+
+/// The message for a window of `len` floats that `policy` cannot score, if it cannot.
+fn length_error(len: usize, policy: &dyn Policy) -> Option<String> {
+    let window_len = policy.meta().window_len();
+    (len != window_len).then(|| format!("window has {len} floats, model needs {window_len}"))
+}
+
+/// One `predict` of `n` windows; an error, a wrong number of outputs or a panic becomes the message every
+/// session in the call gets (and is logged once).
+fn checked_predict(policy: &dyn Policy, input: &[f32], n: usize) -> Result<Vec<f32>, String> {
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| policy.predict(input)));
+    let result = match result {
+        Ok(Ok(p)) if p.len() == n => Ok(p),
+        Ok(Ok(p)) => Err(format!(
+            "model returned {} probabilities for {n} windows",
+            p.len()
+        )),
+        Ok(Err(e)) => Err(e.to_string()),
+        Err(_) => Err("model panicked during predict".to_string()),
+    };
+    if let Err(msg) = &result {
+        error!(model = policy.id(), n, "inference failed: {msg}");
+    }
+    result
 }
 
 /// A cached model: the policy, what it costs, and when a session last asked for it.
@@ -738,11 +798,13 @@ mod cache_tests {
     #[tokio::test]
     async fn one_pool_thread_answers_interleaved_windows_of_many_models_each_with_its_own_model() {
         let d = tempfile::tempdir().unwrap();
-        let cache = ModelCache::new(d.path().into(), Backend::Native, 64, 1);
+        // tract models always go through the pool.
+        let cache = ModelCache::new(d.path().into(), Backend::Tract, 64, 1);
         let mut handles = Vec::new();
         for seed in 0..5 {
             let path = write_model(d.path(), &format!("m{seed}.onnx"), seed);
             handles.push(cache.load(resolved(&path)).await.unwrap());
+            assert!(!handles.last().unwrap().scores_inline());
         }
         let windows = synthetic_windows(40, 30, 7);
         let wl = 30 * 7;
@@ -765,6 +827,30 @@ mod cache_tests {
         assert_eq!(handles[0].inner.pool.threads(), 1);
         let err = handles[0].infer(vec![0.0; 7]).await.unwrap_err();
         assert!(err.contains("window has 7 floats"), "{err}");
+    }
+
+    #[tokio::test]
+    async fn a_native_model_few_sessions_share_is_scored_inline_and_a_widely_shared_one_on_the_pool() {
+        let d = tempfile::tempdir().unwrap();
+        let path = write_model(d.path(), "n.onnx", 8);
+        let cache = ModelCache::new(d.path().into(), Backend::Native, 64, 1);
+        let first = cache.load(resolved(&path)).await.unwrap();
+        assert_eq!(first.backend(), Backend::Native);
+        assert!(first.scores_inline(), "one session on an idle server");
+        let w = synthetic_windows(1, 30, 3);
+        let want = first.inner.policy.predict(&w).unwrap()[0];
+        assert_eq!(first.infer(w.clone()).await.unwrap(), want);
+        let err = first.infer(vec![0.0; 7]).await.unwrap_err();
+        assert!(err.contains("window has 7 floats"), "{err}");
+        // More sessions on the same model than INLINE_MAX_SHARING: their windows batch on the pool.
+        let mut more = Vec::new();
+        for _ in 0..INLINE_MAX_SHARING {
+            more.push(cache.load(resolved(&path)).await.unwrap());
+        }
+        assert!(!first.scores_inline());
+        assert_eq!(more[0].infer(w.clone()).await.unwrap(), want);
+        drop(more);
+        assert!(first.scores_inline(), "the others closed");
     }
 
     #[tokio::test]
