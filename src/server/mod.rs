@@ -51,7 +51,7 @@
 //! # `iart serve`
 //! ```text
 //! iart serve [--addr 127.0.0.1:5555] [--models models/] [--data data/] [--token-file PATH]
-//!            [--max-sessions 1024] [--idle-timeout 10s] [--hello-timeout 5s] [--backend native|tract|ort]
+//!            [--max-sessions <350 per core>] [--idle-timeout 10s] [--hello-timeout 5s] [--backend native|tract|ort]
 //!            [--max-batch 64] [--inference-threads <cores>] [--model-cache-mb 256] [--threads 0]
 //! ```
 //! `--idle-timeout` takes seconds (`10`, `10s`) or milliseconds (`500ms`); `--threads 0` = one tokio
@@ -116,7 +116,7 @@ impl Default for ServerConfig {
             models_dir: PathBuf::from("models"),
             data_dir: PathBuf::from("data"),
             token: None,
-            max_sessions: 1024,
+            max_sessions: models::default_max_sessions(),
             idle_timeout: Duration::from_secs(10),
             hello_timeout: Duration::from_secs(5),
             backend: Backend::Native,

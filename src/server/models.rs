@@ -230,6 +230,15 @@ impl InferencePool {
     }
 }
 
+/// Sessions one core serves with per-patient models at 30 Hz, kept at about 60 % of the core for latency
+/// (measured; see the README's figures).
+pub const SESSIONS_PER_CORE: usize = 350;
+
+/// The default session limit: what this machine's cores serve ([`SESSIONS_PER_CORE`] each).
+pub fn default_max_sessions() -> usize {
+    SESSIONS_PER_CORE * default_inference_threads()
+}
+
 /// The default number of inference threads: one per core.
 pub fn default_inference_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -830,7 +839,8 @@ mod cache_tests {
     }
 
     #[tokio::test]
-    async fn a_native_model_few_sessions_share_is_scored_inline_and_a_widely_shared_one_on_the_pool() {
+    async fn a_native_model_few_sessions_share_is_scored_inline_and_a_widely_shared_one_on_the_pool(
+    ) {
         let d = tempfile::tempdir().unwrap();
         let path = write_model(d.path(), "n.onnx", 8);
         let cache = ModelCache::new(d.path().into(), Backend::Native, 64, 1);
