@@ -373,21 +373,22 @@ fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize, busy
                     i += 1;
                 }
             }
-            let n = group.len();
-            score(&mut group, &mut input);
-            busy.fetch_sub(n, Ordering::AcqRel);
+            score(&mut group, &mut input, busy);
         }
     }
     debug!("inference worker exiting");
 }
 
-/// One `predict` for `group` (requests for one model), replying to each; empties `group`.
-fn score(group: &mut Vec<Request>, input: &mut Vec<f32>) {
+/// One `predict` for `group` (requests for one model), replying to each; empties `group` and takes its
+/// requests off `busy`.
+fn score(group: &mut Vec<Request>, input: &mut Vec<f32>, busy: &AtomicUsize) {
     let policy = group[0].policy.clone();
-    // A request of the wrong length would poison the whole call; answer it alone.
+    // A request of the wrong length would poison the whole call; answer it alone. Each request stops
+    // counting as pending before its answer is sent, so a session that has its answer sees the pool idle.
     group.retain_mut(|r| match length_error(r.window.len(), &*policy) {
         None => true,
         Some(msg) => {
+            busy.fetch_sub(1, Ordering::AcqRel);
             let (tx, _) = oneshot::channel();
             let _ = std::mem::replace(&mut r.reply, tx).send(Err(msg));
             false
@@ -400,7 +401,9 @@ fn score(group: &mut Vec<Request>, input: &mut Vec<f32>) {
     for r in group.iter() {
         input.extend_from_slice(&r.window);
     }
-    match checked_predict(&*policy, input, group.len()) {
+    let result = checked_predict(&*policy, input, group.len());
+    busy.fetch_sub(group.len(), Ordering::AcqRel);
+    match result {
         Ok(p) => {
             for (r, p) in group.drain(..).zip(p) {
                 let _ = r.reply.send(Ok(p));
