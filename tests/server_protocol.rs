@@ -494,6 +494,39 @@ async fn error_4_token_mismatch() {
 }
 
 #[tokio::test]
+async fn wrong_tokens_slow_down_the_next_hello_from_that_address() {
+    use iart::server::backoff::FIRST;
+    let fx = fixture();
+    let mut cfg = fx.config();
+    cfg.token = Some("s3cret".into());
+    let srv = start(cfg).await;
+    let try_once = |token: &'static str| {
+        let addr = srv.addr;
+        async move {
+            let mut c = connect(addr).await;
+            let mut h = hello("p1", Mode::Assist);
+            h.token = token.into();
+            send(&mut c, Message::Hello(h)).await;
+            recv(&mut c).await
+        }
+    };
+    for _ in 0..2 {
+        assert!(matches!(try_once("guess").await, Message::Error(e) if e.code == 4));
+    }
+    // Two failures: the next HELLO from this address waits 2 × FIRST after the second.
+    let t = std::time::Instant::now();
+    assert!(matches!(try_once("s3cret").await, Message::Welcome(_)));
+    let waited = t.elapsed();
+    assert!(
+        waited >= FIRST * 2 - Duration::from_millis(50),
+        "{waited:?}"
+    );
+    // (That the right token clears the record, and that other addresses are not slowed, is pinned by
+    // `iart::server::backoff`'s unit tests, which need no clock.)
+    srv.shutdown().await;
+}
+
+#[tokio::test]
 async fn error_5_invalid_states_are_non_fatal_and_not_windowed() {
     let fx = fixture();
     let srv = start(fx.config()).await;

@@ -386,12 +386,22 @@ async fn open(
         ));
     }
     if let Some(expected) = cfg.token.as_deref() {
+        // An address that has just given wrong tokens waits before its HELLO is checked.
+        let wait = shared.backoff().wait(peer.ip(), std::time::Instant::now());
+        if !wait.is_zero() {
+            debug!(%peer, ?wait, "HELLO after failed ones: waiting");
+            time::sleep(wait).await;
+        }
         if !token_matches(&h.token, expected) {
+            shared
+                .backoff()
+                .failed(peer.ip(), std::time::Instant::now());
             return Err((
                 ErrorCode::Auth,
                 "authentication failed: wrong or missing token".into(),
             ));
         }
+        shared.backoff().succeeded(peer.ip());
     }
     let mode = h
         .mode()

@@ -60,6 +60,7 @@
 //! model per patient), `iart serve --models M`, then `iart harness load --sessions N --rate 30 --seconds 10
 //! --distinct-patients`.
 
+pub mod backoff;
 pub mod cli;
 mod handler;
 pub mod models;
@@ -135,6 +136,15 @@ pub(crate) struct Shared {
     pub(crate) config: ServerConfig,
     /// Loaded models.
     pub(crate) models: ModelCache,
+    /// Failed HELLOs per address ([`backoff`]).
+    pub(crate) auth_backoff: std::sync::Mutex<backoff::AuthBackoff>,
+}
+
+impl Shared {
+    /// The failed-HELLO record (a poisoned lock still holds a usable record).
+    pub(crate) fn backoff(&self) -> std::sync::MutexGuard<'_, backoff::AuthBackoff> {
+        self.auth_backoff.lock().unwrap_or_else(|p| p.into_inner())
+    }
 }
 
 /// Runs the server on `listener` until `shutdown` completes, then shuts down gracefully: no new
@@ -206,7 +216,11 @@ pub async fn run_with_cache(
     let mut server = Listener {
         listener,
         limit: Arc::new(Semaphore::new(config.max_sessions)),
-        shared: Arc::new(Shared { config, models }),
+        shared: Arc::new(Shared {
+            config,
+            models,
+            auth_backoff: Default::default(),
+        }),
         notify_shutdown,
         shutdown_complete_tx,
     };
