@@ -49,7 +49,8 @@ pub struct Args {
     /// HD_DEFAULT_DEVICE).
     #[arg(long, default_value = "sim")]
     pub device: String,
-    /// Address to listen on.
+    /// Address to listen on. Only a loopback address (127.0.0.0/8, ::1): the bridge has no authentication
+    /// yet, and whoever connects drives the device's force.
     #[arg(long, default_value = "127.0.0.1:5556")]
     pub addr: SocketAddr,
     /// Stiffness Kp, N/mm (Touch limit ~0.5 N/mm; at most 1).
@@ -152,6 +153,14 @@ impl Args {
             max_dt_s: DEFAULT_MAX_DT_S,
         };
         servo.validate()?;
+        if !self.addr.ip().is_loopback() {
+            bail!(
+                "--addr {}: not a loopback address, refused: the bridge has no authentication, so anyone who \
+                 can reach it could drive the device's force; run it on the machine of the Unity task and \
+                 listen on 127.0.0.1",
+                self.addr
+            );
+        }
         if self.max_force > TOUCH_PEAK_FORCE_N {
             bail!(
                 "--max-force = {} N is above the device's peak force ({TOUCH_PEAK_FORCE_N} N): refused",

@@ -56,6 +56,12 @@ fn out_of_range_flags_are_refused_naming_the_flag() {
         (&["--device", "phantom"][..], "--device"),
         (&["--sim-subject", "12"][..], "--sim-subject"),
         (&["--sim-curve", "nope"][..], "--sim-curve"),
+        (&["--addr", "0.0.0.0:5556"][..], "not a loopback address"),
+        (
+            &["--addr", "192.168.1.20:5556"][..],
+            "--addr 192.168.1.20:5556",
+        ),
+        (&["--addr", "[::]:5556"][..], "not a loopback address"),
     ] {
         let o = bridge(args);
         assert!(!o.status.success(), "{args:?} was accepted");
