@@ -279,7 +279,32 @@ impl Shared {
     fn now_ns(&self) -> u64 {
         self.epoch.elapsed().as_nanos() as u64
     }
+
+    /// Keeps the first fatal error, marks the runner faulted and asks the servo to stop (zero force) if it
+    /// ever runs again.
+    fn record_fatal(&self, e: DeviceError) {
+        let mut slot = self.fault.lock().unwrap_or_else(|p| p.into_inner());
+        if slot.is_none() {
+            *slot = Some(e);
+        }
+        self.faulted.store(true, Ordering::Release);
+        self.stop.store(true, Ordering::Release);
+    }
 }
+
+/// The text of a caught panic's payload.
+pub fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
+}
+
+/// Default servo-liveness limit: a servo that has not ticked for this long is declared stalled.
+pub const DEFAULT_STALL: Duration = Duration::from_millis(100);
+/// The servo gets this long after start before its first tick counts as late.
+pub const FIRST_TICK_GRACE: Duration = Duration::from_secs(1);
 
 /// The network side's handle on the runner: set commands and references, read the latest state.
 /// Cheap to clone; every method is non-blocking for the servo.
@@ -371,6 +396,32 @@ impl Link {
             .clone()
     }
 
+    /// Servo liveness, checked off the servo thread (the network side does, every 20 ms): if the servo
+    /// has not ticked for `limit`, that is a fatal fault ("the servo stalled"): the runner is marked
+    /// faulted and told to stop, so a servo that resumes zeroes the force and exits, and the bridge
+    /// stops serving (DEVICE_STATE never again shows assistance). Returns the fault, if any.
+    pub fn check_servo(&self, limit: Duration) -> Option<DeviceError> {
+        if !self.shared.faulted.load(Ordering::Acquire) && !self.shared.stop.load(Ordering::Acquire)
+        {
+            let now_ns = self.shared.now_ns();
+            let s = self.shared.state.read();
+            let last_ns = if s.tick == 0 {
+                FIRST_TICK_GRACE.as_nanos() as u64
+            } else {
+                (s.t * 1e9) as u64
+            };
+            let silent = Duration::from_nanos(now_ns.saturating_sub(last_ns));
+            if silent > limit {
+                self.shared.record_fatal(DeviceError::Other(format!(
+                    "the servo stalled: no tick for {} ms (limit {} ms)",
+                    silent.as_millis(),
+                    limit.as_millis()
+                )));
+            }
+        }
+        self.fault()
+    }
+
     /// The servo thread's scheduling (sim device; OpenHaptics runs in the SDK's own thread).
     pub fn priority(&self) -> Priority {
         Priority::from_code(self.shared.priority.load(Ordering::Acquire))
@@ -410,11 +461,7 @@ impl ServoTask {
                 Flow::Continue
             }
             ErrorKind::Fatal => {
-                let mut slot = self.shared.fault.lock().unwrap_or_else(|p| p.into_inner());
-                if slot.is_none() {
-                    *slot = Some(e);
-                }
-                self.shared.faulted.store(true, Ordering::Release);
+                self.shared.record_fatal(e);
                 Flow::Stop
             }
         }
@@ -645,8 +692,16 @@ impl Runner {
                     let p = raise_priority();
                     task.shared.priority.store(p.code(), Ordering::Release);
                 }
-                pace(period, spin, |now| task.tick(&mut dev, now));
+                let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    pace(period, spin, |now| task.tick(&mut dev, now));
+                }));
                 let _ = dev.zero_force();
+                if let Err(panic) = ran {
+                    task.shared.record_fatal(DeviceError::Other(format!(
+                        "the servo panicked: {}",
+                        panic_message(&*panic)
+                    )));
+                }
                 task
             })
             .map_err(RunnerError::Spawn)?;
@@ -716,6 +771,115 @@ impl Drop for Runner {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A stand-in for the Touch (the one thing that cannot exist here) that misbehaves at tick `at`:
+    /// blocks for `stall`, or panics; it counts the zero-force commands it gets.
+    struct Misbehaving {
+        ticks: u64,
+        at: u64,
+        stall: Option<Duration>,
+        zeroed: Arc<AtomicU64>,
+    }
+
+    impl HapticDevice for Misbehaving {
+        fn info(&self) -> DeviceInfo {
+            DeviceInfo {
+                name: "misbehaving".into(),
+                peak_force_n: 3.3,
+                continuous_force_n: 0.88,
+            }
+        }
+        fn read(&mut self) -> Result<DeviceSample, DeviceError> {
+            self.ticks += 1;
+            if self.ticks == self.at {
+                match self.stall {
+                    Some(d) => std::thread::sleep(d),
+                    None => panic!("injected servo panic"),
+                }
+            }
+            Ok(DeviceSample {
+                pos: [0.0; 3],
+                vel: [0.0; 3],
+                buttons: 0,
+            })
+        }
+        fn command(&mut self, force: V3) -> Result<(), DeviceError> {
+            if force == [0.0; 3] {
+                self.zeroed.fetch_add(1, Ordering::AcqRel);
+            }
+            Ok(())
+        }
+        fn zero_force(&mut self) -> Result<(), DeviceError> {
+            self.zeroed.fetch_add(1_000_000, Ordering::AcqRel);
+            Ok(())
+        }
+    }
+
+    fn misbehaving(at: u64, stall: Option<Duration>) -> (Runner, Arc<AtomicU64>) {
+        let zeroed = Arc::new(AtomicU64::new(0));
+        let dev = Misbehaving {
+            ticks: 0,
+            at,
+            stall,
+            zeroed: zeroed.clone(),
+        };
+        let cfg = RunnerConfig {
+            realtime: false,
+            ..RunnerConfig::default()
+        };
+        (Runner::start_paced(dev, cfg).unwrap(), zeroed)
+    }
+
+    fn wait_for(what: &str, mut cond: impl FnMut() -> bool) {
+        let give_up = Instant::now() + Duration::from_secs(10);
+        while !cond() {
+            assert!(Instant::now() < give_up, "gave up waiting for {what}");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    #[test]
+    fn a_servo_that_panics_zeroes_the_force_and_faults_the_runner() {
+        let (runner, zeroed) = misbehaving(50, None);
+        let link = runner.link();
+        wait_for("the fault", || link.fault().is_some());
+        let fault = link.fault().unwrap().to_string();
+        assert!(
+            fault.contains("the servo panicked") && fault.contains("injected servo panic"),
+            "{fault}"
+        );
+        wait_for("the thread to end", || !runner.is_running());
+        assert!(
+            zeroed.load(Ordering::Acquire) >= 1_000_000,
+            "zero_force after the panic"
+        );
+        assert!(link.check_servo(DEFAULT_STALL).is_some());
+    }
+
+    #[test]
+    fn a_servo_that_stops_ticking_is_declared_stalled_and_stops_when_it_resumes() {
+        let (runner, zeroed) = misbehaving(50, Some(Duration::from_millis(600)));
+        let link = runner.link();
+        wait_for("the servo to tick", || link.state().tick >= 10);
+        assert!(
+            link.check_servo(DEFAULT_STALL).is_none(),
+            "a ticking servo is alive"
+        );
+        // Checked off the servo thread, as the bridge's server does every 20 ms.
+        wait_for("the stall to be seen", || {
+            link.check_servo(DEFAULT_STALL).is_some()
+        });
+        let fault = link.fault().unwrap().to_string();
+        assert!(fault.contains("the servo stalled"), "{fault}");
+        // When the device call returns, the servo sees the stop, zeroes the force and exits.
+        wait_for("the servo to stop", || !runner.is_running());
+        assert!(zeroed.load(Ordering::Acquire) >= 1_000_000);
+        let ticks = link.state().tick;
+        assert!(
+            (50..60).contains(&ticks),
+            "no servo work after the stall: {ticks} ticks"
+        );
+    }
 
     #[test]
     fn priority_codes_round_trip() {

@@ -42,6 +42,8 @@ pub struct ServerConfig {
     pub default_stream_hz: u16,
     /// Close a client silent for this long.
     pub idle_timeout: Duration,
+    /// A servo that has not ticked for this long is a fatal fault ([`crate::runner::Link::check_servo`]).
+    pub servo_stall: Duration,
 }
 
 impl ServerConfig {
@@ -53,6 +55,7 @@ impl ServerConfig {
             servo_hz: crate::control::SERVO_HZ as f32,
             default_stream_hz: DEFAULT_STREAM_HZ,
             idle_timeout: DEFAULT_IDLE_TIMEOUT,
+            servo_stall: crate::runner::DEFAULT_STALL,
         }
     }
 }
@@ -87,7 +90,7 @@ pub async fn run(
         tokio::select! {
             _ = &mut shutdown => break Ok(()),
             _ = fault_check.tick() => {
-                if let Some(e) = link.fault() {
+                if let Some(e) = link.check_servo(cfg.servo_stall) {
                     tracing::error!(error = %e, "device fault: force zeroed, servo stopped");
                     break Err(ServerError::DeviceFault(e));
                 }

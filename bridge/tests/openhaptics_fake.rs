@@ -328,3 +328,57 @@ fn missing_library_is_a_clear_error() {
         "{msg}"
     );
 }
+
+/// A frame handler that commands a force, then panics at frame `at`; it records the errors it is told of.
+struct PanicsAt {
+    frames: u64,
+    at: u64,
+    errors: std::sync::Arc<Mutex<Vec<String>>>,
+}
+
+impl iart_bridge::device::openhaptics::FrameHandler for PanicsAt {
+    fn frame(
+        &mut self,
+        dev: &mut iart_bridge::device::openhaptics::HdFrame<'_>,
+    ) -> iart_bridge::device::Flow {
+        use iart_bridge::device::HapticDevice;
+        self.frames += 1;
+        if self.frames == self.at {
+            panic!("injected panic in the HD callback");
+        }
+        let _ = dev.command([0.3, 0.0, 0.0]);
+        iart_bridge::device::Flow::Continue
+    }
+    fn error(&mut self, err: DeviceError) -> iart_bridge::device::Flow {
+        self.errors.lock().unwrap().push(err.to_string());
+        iart_bridge::device::Flow::Stop
+    }
+}
+
+#[test]
+fn a_panic_in_the_hd_callback_zeroes_the_force_and_is_reported_as_a_fault() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let hooks = Hooks::load();
+    hooks.reset();
+    let errors = std::sync::Arc::new(Mutex::new(Vec::new()));
+    let dev = OpenHaptics::open(None, &LibrarySearch::paths([fake_path()])).unwrap();
+    let running = dev
+        .start(PanicsAt {
+            frames: 0,
+            at: 200,
+            errors: errors.clone(),
+        })
+        .unwrap();
+    wait_for("the callback to stop", Duration::from_secs(10), || {
+        running.is_done()
+    });
+    assert_eq!(hooks.vec3("fakehd_applied_force"), [0.0; 3]);
+    let errors = errors.lock().unwrap().clone();
+    assert!(
+        errors
+            .iter()
+            .any(|e| e.contains("the servo panicked") && e.contains("injected panic")),
+        "{errors:?}"
+    );
+    drop(running);
+}

@@ -618,8 +618,14 @@ unsafe extern "system" fn trampoline<H: FrameHandler>(user_data: *mut c_void) ->
     }
     match catch_unwind(AssertUnwindSafe(|| state.run_frame())) {
         Ok(code) => code,
-        Err(_) => {
-            // Never unwind into C: stop with zero force.
+        Err(panic) => {
+            // Never unwind into C: stop with zero force, and say why (the runner marks itself faulted).
+            let msg = crate::runner::panic_message(&*panic);
+            let _ = catch_unwind(AssertUnwindSafe(|| {
+                state
+                    .handler
+                    .error(DeviceError::Other(format!("the servo panicked: {msg}")))
+            }));
             let _ = catch_unwind(AssertUnwindSafe(|| state.finish()));
             state.done.store(true, Ordering::Release);
             HD_CALLBACK_DONE
