@@ -3,7 +3,9 @@
 //! callback for OpenHaptics — and, every tick, takes a new reference from the network side if one is
 //! waiting, reads the device, decides whether the client is stale (watchdog), runs [`Servo::step`],
 //! commands the force and publishes the [`ServoState`]. Commands and states cross to the network thread
-//! through the lock-free [`crate::handoff`] primitives; the network side holds a [`Link`].
+//! through the lock-free [`crate::handoff`] primitives; the network side holds a [`Link`], through which it
+//! also checks that the servo still ticks ([`Link::check_servo`]); a panic in the loop zeroes the force and
+//! faults the runner.
 
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
