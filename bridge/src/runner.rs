@@ -275,6 +275,8 @@ struct Shared {
     last_nonfatal_code: AtomicU32,
     /// The servo thread's [`Priority`], encoded.
     priority: AtomicU32,
+    /// When [`Link::check_servo`] last ran (ns since `epoch`; 0 = never).
+    last_check_ns: AtomicU64,
 }
 
 impl Shared {
@@ -402,10 +404,19 @@ impl Link {
     /// has not ticked for `limit`, that is a fatal fault ("the servo stalled"): the runner is marked
     /// faulted and told to stop, so a servo that resumes zeroes the force and exits, and the bridge
     /// stops serving (DEVICE_STATE never again shows assistance). Returns the fault, if any.
+    ///
+    /// Only a checker that itself ran within `limit / 2` of its previous check judges: when the whole
+    /// process was held up (stopped with SIGSTOP, a frozen VM), the servo was held up with it and is
+    /// given until the next check to tick again.
     pub fn check_servo(&self, limit: Duration) -> Option<DeviceError> {
-        if !self.shared.faulted.load(Ordering::Acquire) && !self.shared.stop.load(Ordering::Acquire)
+        let now_ns = self.shared.now_ns();
+        let previous = self.shared.last_check_ns.swap(now_ns, Ordering::AcqRel);
+        let judging =
+            previous != 0 && now_ns.saturating_sub(previous) <= limit.as_nanos() as u64 / 2;
+        if judging
+            && !self.shared.faulted.load(Ordering::Acquire)
+            && !self.shared.stop.load(Ordering::Acquire)
         {
-            let now_ns = self.shared.now_ns();
             let s = self.shared.state.read();
             let last_ns = if s.tick == 0 {
                 FIRST_TICK_GRACE.as_nanos() as u64
@@ -666,6 +677,7 @@ impl Runner {
             nonfatal: AtomicU64::new(0),
             last_nonfatal_code: AtomicU32::new(0),
             priority: AtomicU32::new(0),
+            last_check_ns: AtomicU64::new(0),
         });
         let task = ServoTask {
             servo,
