@@ -18,6 +18,7 @@
 //!   models directory always wins; `iart serve --no-embedded-default` refuses instead.
 //! - Every failure is a message for ERROR 3; nothing is ever invented in place of a missing model.
 
+use std::borrow::Cow;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -27,7 +28,7 @@ use std::time::SystemTime;
 use tokio::sync::oneshot;
 use tracing::{debug, error, info};
 
-use crate::model::{load_policy, load_policy_bytes, Backend, ModelMeta, Policy};
+use crate::model::{load_policy_bytes, Backend, ModelMeta, Policy};
 
 /// File name of the shipped default model inside the models directory.
 pub const DEFAULT_MODEL: &str = "default.onnx";
@@ -622,8 +623,14 @@ impl ModelCache {
         resolved: Resolved,
         policy: Arc<dyn Policy>,
     ) -> Result<ModelHandle, String> {
-        let (mtime, hash, bytes) = read_model(&resolved).await?;
-        self.hold(&resolved, mtime, hash, bytes, policy.clone());
+        let file = read_model(&resolved).await?;
+        self.hold(
+            &resolved,
+            file.mtime,
+            file.hash,
+            file.bytes.len(),
+            policy.clone(),
+        );
         Ok(ModelHandle::new(policy, resolved.name, self.pool()?))
     }
 
@@ -671,7 +678,8 @@ impl ModelCache {
         if let Some(policy) = known {
             return Ok(ModelHandle::new(policy, resolved.name, self.pool()?));
         }
-        let (mtime, hash, bytes) = read_model(&resolved).await?;
+        let ModelFile { mtime, bytes, hash } = read_model(&resolved).await?;
+        let size = bytes.len();
         let cell = {
             let mut s = self.lock_state();
             if let Some(policy) = s.touch(&hash) {
@@ -682,27 +690,20 @@ impl ModelCache {
             }
             s.loading.entry(hash).or_default().clone()
         };
-        let backend = self.backend;
-        let (path, embedded) = (resolved.path.clone(), resolved.embedded);
+        let (backend, path) = (self.backend, resolved.path.clone());
         let loaded = cell
             .get_or_try_init(|| async move {
-                tokio::task::spawn_blocking(move || {
-                    if embedded {
-                        load_policy_bytes(&path, EMBEDDED_DEFAULT, backend)
-                    } else {
-                        load_policy(&path, backend)
-                    }
-                })
-                .await
-                .map_err(|e| format!("model load task failed: {e}"))?
-                .map_err(|e| e.to_string())
+                tokio::task::spawn_blocking(move || load_policy_bytes(&path, &bytes, backend))
+                    .await
+                    .map_err(|e| format!("model load task failed: {e}"))?
+                    .map_err(|e| e.to_string())
             })
             .await;
         self.lock_state().loading.remove(&hash);
         let policy = loaded
             .map_err(|e| format!("cannot load model {:?}: {e}", resolved.name))?
             .clone();
-        self.hold(&resolved, mtime, hash, bytes, policy.clone());
+        self.hold(&resolved, mtime, hash, size, policy.clone());
         let m = policy.meta();
         info!(
             model = %resolved.name, id = policy.id(), window = m.window, rate_hz = m.rate_hz,
@@ -722,18 +723,29 @@ fn modified(resolved: &Resolved) -> Option<SystemTime> {
         .ok()
 }
 
-/// The modification time, sha-256 and size of the model's bytes, read off the reactor.
-async fn read_model(resolved: &Resolved) -> Result<(Option<SystemTime>, [u8; 32], usize), String> {
+/// A model file as read once: its modification time, bytes and their sha-256.
+struct ModelFile {
+    mtime: Option<SystemTime>,
+    bytes: Cow<'static, [u8]>,
+    hash: [u8; 32],
+}
+
+/// Reads the model's bytes off the reactor; the load then parses exactly the bytes that were hashed.
+async fn read_model(resolved: &Resolved) -> Result<ModelFile, String> {
     use sha2::Digest;
     let r = resolved.clone();
     tokio::task::spawn_blocking(move || {
         let mtime = modified(&r);
         let bytes = if r.embedded {
-            EMBEDDED_DEFAULT.to_vec()
+            Cow::Borrowed(EMBEDDED_DEFAULT)
         } else {
-            std::fs::read(&r.path).map_err(|e| format!("cannot read model {:?}: {e}", r.name))?
+            Cow::Owned(
+                std::fs::read(&r.path)
+                    .map_err(|e| format!("cannot read model {:?}: {e}", r.name))?,
+            )
         };
-        Ok((mtime, sha2::Sha256::digest(&bytes).into(), bytes.len()))
+        let hash = sha2::Sha256::digest(&bytes).into();
+        Ok(ModelFile { mtime, bytes, hash })
     })
     .await
     .map_err(|e| format!("model read task failed: {e}"))?
