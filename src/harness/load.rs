@@ -47,6 +47,13 @@ pub struct LoadOptions {
     pub server_pid: Option<u32>,
 }
 
+impl LoadOptions {
+    /// STATEs each session sends: `seconds × rate`, at least one.
+    fn states_per_session(&self) -> u32 {
+        (self.seconds * self.rate_hz).round().max(1.0) as u32
+    }
+}
+
 impl Default for LoadOptions {
     fn default() -> Self {
         LoadOptions {
@@ -311,7 +318,7 @@ async fn one_session(
         .await
         .map_err(|_| format!("session {i}: the run was abandoned"))?
         .expect("waited for Some");
-    let n = (opts.seconds * opts.rate_hz).round().max(1.0) as u32;
+    let n = opts.states_per_session();
     // STATE k is due at `schedule.due(i, k)`, whenever the writer gets to send it: latency counts from
     // there, so a writer held up by a slow server does not hide the delay (coordinated omission).
     let due = move |k: u32| schedule.due(i, k);
@@ -462,7 +469,7 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
         "--seconds must be positive"
     );
     let opts = Arc::new(opts.clone());
-    let n = (opts.seconds * opts.rate_hz).round().max(1.0) as u32;
+    let n = opts.states_per_session();
     let (ready_tx, mut ready_rx) = mpsc::unbounded_channel();
     let (go_tx, go_rx) = tokio::sync::watch::channel(None);
     let mut senders = Vec::with_capacity(opts.sessions);
