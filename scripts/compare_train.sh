@@ -16,7 +16,7 @@ TORCH_PY="${TORCH_PY:-$REPO/.venv-torch/bin/python}"
 
 cd "$REPO"
 cargo build --release --quiet --features ort --bin iart
-IART_LINE="$(target/release/iart train --bench-epochs "$EPOCHS" --threads "$THREADS" --quiet)"
+IART_LINE="$(target/release/iart train --preset paper --bench-epochs "$EPOCHS" --threads "$THREADS" --quiet)"
 echo "$IART_LINE"
 iart_s="$(sed -n 's/.* s_per_epoch=\([0-9.]*\).*/\1/p' <<<"$IART_LINE")"
 

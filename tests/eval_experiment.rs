@@ -38,12 +38,14 @@ fn tiny_imitation_experiment_writes_the_report() {
     let skipped = v["skipped"].as_array().unwrap();
     assert_eq!(subjects.len() + skipped.len(), 2, "{v}");
     assert!(!subjects.is_empty(), "{v}");
+    // The default preset's window: two seconds, so 300 rows give 300 - 59 windows.
+    assert_eq!(v["settings"]["window"].as_u64(), Some(60), "{v}");
     for s in subjects {
         assert_ne!(
             s["train_curve"], s["test_curve"],
             "tested on an unseen curve"
         );
-        assert_eq!(s["test_windows"].as_u64(), Some(300 - 29));
+        assert_eq!(s["test_windows"].as_u64(), Some(300 - 59));
         for key in [
             "accuracy",
             "tpr",
@@ -75,7 +77,7 @@ fn tiny_imitation_experiment_writes_the_report() {
         // The default preset's committee: one 4-unit member per fold of the demonstration's trials.
         let members = meta.provenance["members"].as_u64().unwrap() as usize;
         assert!((1..=5).contains(&members), "{members}");
-        assert_eq!((meta.window, meta.hidden), (30, 4 * members));
+        assert_eq!((meta.window, meta.hidden), (60, 4 * members));
     }
     let mean = v["lstm"]["accuracy"]["mean"].as_f64().unwrap();
     let accs: Vec<f64> = subjects

@@ -61,8 +61,6 @@ pub const DEFAULT_BETA: f32 = 20.0;
 pub const DEFAULT_REACTION_S: f64 = 0.3;
 /// Default epochs of a warm-start fine-tune.
 pub const WARM_EPOCHS: usize = 12;
-/// Window when training from scratch (the paper: 1 s at 30 Hz).
-pub const WINDOW: usize = 30;
 
 /// Errors of [`retrain`]; each names the file, patient or setting.
 #[derive(Debug, thiserror::Error)]
@@ -471,7 +469,10 @@ pub fn retrain(cfg: &RetrainConfig) -> Result<RetrainOutcome, DaggerError> {
     } else {
         None
     };
-    let window = init.as_ref().map(|(_, m, _)| m.window).unwrap_or(WINDOW);
+    let window = init
+        .as_ref()
+        .map(|(_, m, _)| m.window)
+        .unwrap_or(cfg.train.window);
     let g = gather(
         &cfg.data_dir,
         &cfg.patient,

@@ -28,9 +28,6 @@ use crate::recording::Row;
 use crate::sim_cli::{self, CurveSpec, SimSpec};
 use crate::train::{self, DataError, TrainConfig};
 
-/// Samples per window (the paper: one second at 30 Hz).
-pub const WINDOW: usize = 30;
-
 /// Curves of the experiment, in the order subjects use them.
 pub const CURVES: [&str; 9] = [
     "helix", "circle", "figure8", "trefoil", "spiral", "sinusoid", "square", "zigzag", "line",
@@ -260,7 +257,7 @@ fn run_subject(
     let (spec, rows) = sim(test_curve, subject, cfg, cfg.test_seconds, test_seed)?;
     sim_cli::write_recording(&test_path, &rows, &sim_cli::sidecar(&spec, &rows))?;
 
-    let window = WINDOW;
+    let window = cfg.train.window;
     let ds = match train::load_files(std::slice::from_ref(&demo_path), window) {
         Ok(ds) => ds,
         Err(e @ DataError::OneClass { .. }) => {
@@ -435,7 +432,7 @@ pub fn run_imitation(
             "hidden": cfg.train.hidden,
             "batch": cfg.train.batch,
             "lr": cfg.train.lr,
-            "window": WINDOW,
+            "window": cfg.train.window,
             "augment_rotation": cfg.train.augment_rotation,
             "members": cfg.train.members,
             "inputs": cfg.train.inputs.names(),
@@ -527,14 +524,14 @@ fn markdown(r: &ImitationReport, cfg: &ImitationConfig) -> String {
     s.push_str("# Imitation experiment (simulated)\n\n");
     s.push_str(&format!(
         "Each subject demonstrates with the `{}` therapist{} for {} s on one curve; a one-layer LSTM ({} units, \
-         window 30, {} epochs, batch {}, lr {}) is trained on that demonstration alone and tested on a {} s \
+         window {}, {} epochs, batch {}, lr {}) is trained on that demonstration alone and tested on a {} s \
          recording of the same subject on a different curve. Baselines (fitted on the same demonstration): \
          the error threshold `e > θ` with the best θ, and a logistic regression on the current sample's \
          normalised features. Base seed {}.\n\n",
         cfg.therapist,
         if cfg.assist_returning { " (assisting while returning)" } else { "" },
         cfg.seconds,
-        cfg.train.hidden, cfg.train.epochs, cfg.train.batch, cfg.train.lr, cfg.test_seconds, cfg.seed
+        cfg.train.hidden, cfg.train.window, cfg.train.epochs, cfg.train.batch, cfg.train.lr, cfg.test_seconds, cfg.seed
     ));
     s.push_str("## Summary\n\n```text\n");
     s.push_str(&table(r));

@@ -387,7 +387,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
     sim_cli::write_recording(&demo_path, &demo, &side)?;
 
     // 2. The initial model, registered and promoted as v1.
-    let ds = train::load_files(std::slice::from_ref(&demo_path), dagger::WINDOW)?;
+    let ds = train::load_files(std::slice::from_ref(&demo_path), d.window)?;
     let tcfg = TrainConfig {
         epochs,
         hidden,

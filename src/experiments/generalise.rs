@@ -31,9 +31,6 @@ use crate::model::{self, Backend};
 use crate::recording::{self, Recording, Row};
 use crate::train::{self, Dataset, TrainConfig};
 
-/// Samples per window.
-pub const WINDOW: usize = 30;
-
 /// Settings of the experiment.
 #[derive(Debug, Clone)]
 pub struct GeneraliseConfig {
@@ -250,8 +247,9 @@ fn run_case(
     };
     let demo = as_rec(&demo_path, demo_rows);
     let test = as_rec(&test_path, test_rows);
-    let train_set = EvalSet::from_recordings(std::slice::from_ref(&demo), WINDOW)?;
-    let test_set = EvalSet::from_recordings(std::slice::from_ref(&test), WINDOW)?;
+    let window = cfg.train.window;
+    let train_set = EvalSet::from_recordings(std::slice::from_ref(&demo), window)?;
+    let test_set = EvalSet::from_recordings(std::slice::from_ref(&test), window)?;
     train_set
         .ds
         .check_trainable()
@@ -398,7 +396,7 @@ pub fn run(cfg: &GeneraliseConfig, log: &mut dyn FnMut(&str)) -> anyhow::Result<
             "families": cfg.families.iter().map(|f| f.name()).collect::<Vec<_>>(),
             "demo_seconds": cfg.seconds,
             "test_seconds": cfg.test_seconds,
-            "window": WINDOW,
+            "window": t.window,
             "train": {
                 "epochs": t.epochs, "hidden": t.hidden, "members": t.members, "lr": t.lr,
                 "batch": t.batch, "patience": t.patience, "inputs": t.inputs.names(),
@@ -535,6 +533,9 @@ pub struct GeneraliseArgs {
     /// Epochs (default: the preset's).
     #[arg(long)]
     pub epochs: Option<usize>,
+    /// Samples per window, of the model and of the window baseline (default: the preset's).
+    #[arg(long)]
+    pub window: Option<usize>,
     /// Also train the paper's preset on every case, for comparison (slow).
     #[arg(long)]
     pub compare_paper: bool,
@@ -583,6 +584,7 @@ pub fn run_cli(a: GeneraliseArgs) -> anyhow::Result<()> {
         train: TrainConfig {
             threads: a.threads.unwrap_or(base.threads),
             epochs: a.epochs.unwrap_or(base.epochs),
+            window: a.window.unwrap_or(base.window),
             ..base
         },
         compare_paper: a.compare_paper,

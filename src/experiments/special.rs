@@ -203,7 +203,7 @@ pub fn run(a: &SpecialArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<Special
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let d = TrainConfig::default();
     let threads = a.threads.unwrap_or(d.threads);
-    let window = crate::dagger::WINDOW;
+    let window = d.window;
 
     // 1. The on-stop therapist demonstrates.
     let spec = SimSpec {

@@ -42,9 +42,9 @@ pub struct TrainArgs {
     /// Adam learning rate (generalise: 3e-3; paper: 1e-3).
     #[arg(long)]
     pub lr: Option<f32>,
-    /// Samples per window.
-    #[arg(long, default_value_t = 30)]
-    pub window: usize,
+    /// Samples per window (generalise: 60, two seconds; paper: 30).
+    #[arg(long)]
+    pub window: Option<usize>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -120,6 +120,7 @@ impl TrainArgs {
             augment_rotation: self.augment_rotation || d.augment_rotation,
             inputs: self.inputs.unwrap_or(d.inputs),
             members: self.members.unwrap_or(d.members),
+            window: self.window.unwrap_or(d.window),
         }
     }
 }
@@ -205,7 +206,7 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
         }
     }
     let cfg = args.config();
-    let ds = data::load_files(&args.recordings, args.window)?;
+    let ds = data::load_files(&args.recordings, cfg.window)?;
     if !args.quiet {
         eprintln!(
             "iart train: {} windows ({} on) from {} recording(s), {} epochs, batch {}, hidden {}, {} thread(s)",
@@ -410,7 +411,7 @@ fn run_bench(args: &TrainArgs, epochs: usize) -> anyhow::Result<()> {
     if epochs == 0 {
         bail!("--bench-epochs must be at least 1");
     }
-    let ds = Dataset::synthetic(args.bench_windows, args.window, args.seed);
+    let ds = Dataset::synthetic(args.bench_windows, args.config().window, args.seed);
     let cfg = TrainConfig {
         epochs,
         ..args.config()
@@ -462,7 +463,7 @@ mod tests {
         );
         let p = TrainArgs::parse_from_args(["a.csv", "-o", "m.onnx", "--preset", "paper"]).unwrap();
         let c = p.config();
-        assert_eq!((c.epochs, c.batch, c.hidden, p.window), (400, 32, 100, 30));
+        assert_eq!((c.epochs, c.batch, c.hidden, c.window), (400, 32, 100, 30));
         assert_eq!((c.members, c.inputs), (1, Inputs::ALL));
         let o = TrainArgs::parse_from_args([
             "a.csv", "-o", "m.onnx", "--hidden", "8", "--inputs", "e,rc",
@@ -470,8 +471,16 @@ mod tests {
         .unwrap()
         .config();
         assert_eq!(
-            (o.hidden, o.members, o.inputs.names()),
-            (8, 5, "e,rc".to_string())
+            (o.hidden, o.members, o.inputs.names(), o.window),
+            (8, 5, "e,rc".to_string(), 60)
+        );
+        let w = TrainArgs::parse_from_args(["a.csv", "-o", "m.onnx", "--window", "30"])
+            .unwrap()
+            .config();
+        assert_eq!(
+            (w.window, w.members),
+            (30, 5),
+            "--window overrides the preset's"
         );
         assert!(
             TrainArgs::parse_from_args(["a.csv", "-o", "m.onnx", "--inputs", "speed"]).is_err()

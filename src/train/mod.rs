@@ -68,6 +68,10 @@ pub struct TrainConfig {
     /// on the other folds and early-stopped on its own (with `patience`), folded into one LSTM
     /// ([`committee::fold`]); their out-of-fold outputs are the cross-validated estimate. 1 = one model.
     pub members: usize,
+    /// Samples per window (the LSTM's sequence length; the paper: 30, one second at 30 Hz): what the
+    /// loaders cut recordings into for this configuration (`iart train`, `iart retrain`, the
+    /// experiments). [`train`] itself learns on the windows of the dataset it is given.
+    pub window: usize,
 }
 
 impl Default for TrainConfig {
@@ -88,6 +92,7 @@ impl Default for TrainConfig {
             augment_rotation: false,
             inputs: Inputs::ALL,
             members: 1,
+            window: 30,
         }
     }
 }
@@ -114,9 +119,10 @@ impl Preset {
 
 impl TrainConfig {
     /// The default of `iart train`: the LSTM reads the error's magnitude, the speed and the phase
-    /// ([`Inputs::MAGNITUDES`]), a committee of small LSTMs, one per fold of the demonstration's trials,
-    /// each early-stopped on its held-out trials, folded into one graph. Chosen by the measurements in the
-    /// README (the generalisation experiment's development world).
+    /// ([`Inputs::MAGNITUDES`]) over the last two seconds (a therapist who waits for the patient to
+    /// correct has decided on more than one), a committee of small LSTMs, one per fold of the
+    /// demonstration's trials, each early-stopped on its held-out trials, folded into one graph. Chosen by
+    /// the measurements in the README (the generalisation experiment's selection seeds).
     pub fn generalising() -> TrainConfig {
         TrainConfig {
             epochs: 150,
@@ -125,6 +131,7 @@ impl TrainConfig {
             patience: Some(15),
             inputs: Inputs::MAGNITUDES,
             members: 5,
+            window: 60,
             ..TrainConfig::default()
         }
     }
