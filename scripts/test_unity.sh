@@ -86,10 +86,16 @@ trap cleanup EXIT INT TERM
 mkdir -p "$TMP/models" "$TMP/data"
 if [ -f models/default.onnx ]; then
   cp models/default.onnx "$TMP/models/default.onnx"
-  say "model: models/default.onnx"
+  # The window the tests expect in WELCOME: the shipped model's own, read with the repo's onnx venv.
+  "$ROOT/scripts/pyenv.sh" >/dev/null || die "scripts/pyenv.sh failed: the onnx venv reads the model's window"
+  TEST_WINDOW=$("$ROOT/.venv/bin/python" -c 'import onnx, sys
+print({p.key: p.value for p in onnx.load(sys.argv[1]).metadata_props}["iart.window"])' models/default.onnx) \
+    || die "could not read iart.window from models/default.onnx"
+  say "model: models/default.onnx (window $TEST_WINDOW)"
 else
   # No shipped model: a seeded random-weight (untrained) model of window 30; enough for protocol tests.
-  "$IART_BIN" harness make-model --out "$TMP/models/default.onnx" --hidden 16 --window 30 --seed 7 \
+  TEST_WINDOW=30
+  "$IART_BIN" harness make-model --out "$TMP/models/default.onnx" --hidden 16 --window "$TEST_WINDOW" --seed 7 \
     || die "no models/default.onnx and \`iart harness make-model\` failed: the server needs a model"
   say "model: random (iart harness make-model)"
 fi
@@ -127,6 +133,7 @@ export IART_SERVER_ADDR=127.0.0.1:$SERVER_PORT
 export IART_BRIDGE_ADDR=127.0.0.1:$BRIDGE_PORT
 export IART_BIN IART_BRIDGE_BIN IART_BRIDGE_ARGS
 export IART_MODELS_DIR=$TMP/models
+export IART_TEST_WINDOW=$TEST_WINDOW
 export IART_DATA_DIR=$TMP/data
 export IART_VECTORS_DIR=$ROOT/protocol/vectors
 export IART_REQUIRE_INTEGRATION=1

@@ -66,7 +66,7 @@ namespace Iart.Client.Tests
             Assert.AreEqual(1, w.Version);
             Assert.IsNotEmpty(w.Session);
             Assert.IsNotEmpty(w.Model);
-            Assert.AreEqual(30, w.Window, "window of the test model");
+            Assert.AreEqual(int.Parse(TestEnv.Require("IART_TEST_WINDOW")), w.Window, "window of the test model (IART_TEST_WINDOW)");
             Assert.AreEqual(30f, w.RateHz);
             Assert.AreEqual(0.5f, w.Threshold);
         }
