@@ -142,8 +142,8 @@ pub struct MakeModelsArgs {
     /// writes; 1 = one dense LSTM).
     #[arg(long, default_value_t = 5)]
     pub members: usize,
-    /// Window length in samples.
-    #[arg(long, default_value_t = 30)]
+    /// Window length in samples (default: `iart train`'s).
+    #[arg(long, default_value_t = crate::train::TrainConfig::generalising().window)]
     pub window: usize,
     /// Patient i's weights use seed `seed + i`.
     #[arg(long, default_value_t = 1)]

@@ -57,7 +57,7 @@ pub struct ServeArgs {
     #[arg(long, value_name = "PATH")]
     pub token_file: Option<PathBuf>,
     /// Most connections at once; one more is refused with ERROR 7 (default: what this machine's cores
-    /// serve with per-patient models, 350 per core).
+    /// serve with per-patient models, 230 per core).
     #[arg(long, default_value_t = crate::server::models::default_max_sessions())]
     pub max_sessions: usize,
     /// Close a peer that sends nothing for this long (seconds; also `500ms`, `10s`).

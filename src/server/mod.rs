@@ -51,7 +51,7 @@
 //! # `iart serve`
 //! ```text
 //! iart serve [--addr 127.0.0.1:5555] [--models models/] [--data data/] [--token-file PATH]
-//!            [--max-sessions <350 per core>] [--idle-timeout 10s] [--hello-timeout 5s] [--backend native|tract|ort]
+//!            [--max-sessions <230 per core>] [--idle-timeout 10s] [--hello-timeout 5s] [--backend native|tract|ort]
 //!            [--max-batch 64] [--inference-threads <cores>] [--model-cache-mb 256] [--threads 0]
 //! ```
 //! `--idle-timeout` takes seconds (`10`, `10s`) or milliseconds (`500ms`); `--threads 0` = one tokio

@@ -231,9 +231,9 @@ impl InferencePool {
     }
 }
 
-/// Sessions one core serves with per-patient models at 30 Hz, kept at about 60 % of the core for latency
-/// (measured; see the README's figures).
-pub const SESSIONS_PER_CORE: usize = 350;
+/// Sessions one core serves with per-patient models of `iart train`'s shape (a 5 × 16 committee on 60-sample
+/// windows) at 30 Hz, kept at about 60 % of the core for latency (measured; see the README's figures).
+pub const SESSIONS_PER_CORE: usize = 230;
 
 /// The default session limit: what this machine's cores serve ([`SESSIONS_PER_CORE`] each).
 pub fn default_max_sessions() -> usize {
