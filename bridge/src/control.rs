@@ -2,8 +2,10 @@
 //! returns the force to command, with every safety rule inside it — the iart-core ER law against the
 //! current [`Reference`] (closest point tracked by an `iart_core::features::Tracker`), a linear gain ramp on
 //! every on/off change, a clamp of |F| to min(configured max, device limit), a rate limit on the change of
-//! force, and the watchdog latch (a stale command ramps assistance off and keeps it off until a new
-//! ASSIST). No clocks, threads, locks or allocation: the runner adapts it to the device and to time.
+//! force, the watchdog latch (a stale command ramps assistance off and keeps it off until a new
+//! ASSIST) and the force-error latch (a force error the device reports ramps assistance off and keeps
+//! it off until the client commands it off). No clocks, threads, locks or allocation: the runner adapts
+//! it to the device and to time.
 
 use iart_core::control::{er_force, target_point, ForceLimits, ForceShaper, Phase};
 use iart_core::curves::{Curve, CurveError};
@@ -266,6 +268,8 @@ pub struct Servo {
     shaper: ForceShaper,
     /// `Some(assist_seq)` while latched off by the watchdog: cleared by a different `assist_seq`.
     latched: Option<u32>,
+    /// Set by [`Servo::force_error`]; cleared by the first step whose command is off.
+    force_latched: bool,
     /// Whether assistance was effectively on at the last step (on, not stale, not latched, reference).
     active: bool,
     /// Local state `[ex, ey, ez, e, rc, v, is_track]` at the last step.
@@ -281,6 +285,7 @@ impl Servo {
             reference: None,
             shaper: ForceShaper::new(),
             latched: None,
+            force_latched: false,
             active: false,
             features: NO_FEATURES,
         })
@@ -322,6 +327,19 @@ impl Servo {
         self.latched.is_some()
     }
 
+    /// The device reported a force error (motors too warm, force or velocity over the device's limit):
+    /// assistance ramps off from the next step and stays off, whatever ASSIST says, until a step whose
+    /// command is off. The assistance that follows starts from gain 0 again, so after a force error
+    /// the force only comes back as a fresh ramp the client asked for.
+    pub fn force_error(&mut self) {
+        self.force_latched = true;
+    }
+
+    /// Whether the force-error latch holds assistance off.
+    pub fn force_latched(&self) -> bool {
+        self.force_latched
+    }
+
     /// The local state at the last step (NaN before a reference or for a non-finite measurement).
     pub fn features(&self) -> [f64; 7] {
         self.features
@@ -331,8 +349,9 @@ impl Servo {
     /// step. `dt` is cut to `[0, max_dt_s]` (non-finite counts as 0). Never allocates.
     ///
     /// Guarantees, for any inputs: `|F| <= clamp_n()`, `|F - F_prev| <= rate_limit · dt`, the gain moves by
-    /// at most `dt / ramp_s`, and once assistance is off (command off, stale, latched, no reference or a
-    /// non-finite measurement) the force reaches exactly zero within `ramp_s + clamp_n / rate_limit`.
+    /// at most `dt / ramp_s`, and once assistance is off (command off, stale, latched by the watchdog or by
+    /// a force error, no reference or a non-finite measurement) the force reaches exactly zero within
+    /// `ramp_s + clamp_n / rate_limit`.
     pub fn step(&mut self, meas: &Measurement, cmd: &Command, dt: f64) -> [f64; 3] {
         let dt = if dt.is_finite() && dt > 0.0 {
             dt.min(self.cfg.max_dt_s)
@@ -345,6 +364,10 @@ impl Servo {
             self.latched = Some(cmd.assist_seq);
         } else if self.latched.is_some_and(|seq| seq != cmd.assist_seq) {
             self.latched = None;
+        }
+        // Force-error latch: released once the command is off.
+        if !cmd.on {
+            self.force_latched = false;
         }
 
         let finite = is_finite(meas.pos) && is_finite(meas.vel);
@@ -374,8 +397,12 @@ impl Servo {
             );
         }
 
-        self.active =
-            cmd.on && !cmd.stale && self.latched.is_none() && self.reference.is_some() && finite;
+        self.active = cmd.on
+            && !cmd.stale
+            && self.latched.is_none()
+            && !self.force_latched
+            && self.reference.is_some()
+            && finite;
 
         // A non-finite ER force (say, from an extreme velocity) counts as zero in `ForceShaper::step`.
         let limits = ForceLimits {
@@ -493,6 +520,44 @@ mod tests {
         s.step(&at(5.0), &on(2), 0.001);
         assert!(!s.latched());
         assert!(s.assist_active());
+    }
+
+    #[test]
+    fn a_force_error_ramps_off_and_holds_until_the_command_goes_off() {
+        let mut s = Servo::new(ServoConfig::default()).unwrap();
+        s.set_reference(Some(line_ref()));
+        for _ in 0..300 {
+            s.step(&at(5.0), &on(1), 0.001);
+        }
+        assert!(norm(s.force()) > 0.4);
+        s.force_error();
+        assert!(s.force_latched());
+        // New ASSISTs that stay on (the client streams one per decision) do not release it.
+        let mut prev = norm(s.force());
+        for k in 0..300 {
+            let f = norm(s.step(&at(5.0), &on(2 + k), 0.001));
+            assert!(
+                f <= prev + 1e-12,
+                "the force grew while latched: {prev} -> {f}"
+            );
+            prev = f;
+        }
+        assert!(s.force_latched() && !s.assist_active());
+        assert_eq!(s.force(), [0.0; 3]);
+        // Off, then on: released, and the force comes back as a fresh ramp from zero.
+        let off = Command {
+            on: false,
+            ..on(400)
+        };
+        s.step(&at(5.0), &off, 0.001);
+        assert!(!s.force_latched());
+        let f = s.step(&at(5.0), &on(401), 0.001);
+        assert!(s.assist_active());
+        assert!(norm(f) < 0.05, "no jump back to full force: {f:?}");
+        for _ in 0..300 {
+            s.step(&at(5.0), &on(401), 0.001);
+        }
+        assert!(norm(s.force()) > 0.4);
     }
 
     #[test]

@@ -55,10 +55,14 @@
 //!   gets ERROR 2; a malformed frame gets ERROR 1; a client-to-server or bridge-to-client message type
 //!   sent to the bridge gets ERROR 1 (unknown type for the bridge). All of these are fatal and the bridge
 //!   closes the connection. `stream_hz` 0 means 30; values above 1000 are served at 1000.
-//! - **Device faults.** HD force errors (0x02xx) are counted and the loop goes on. Any other HD error
-//!   zeroes the force (one zero-force frame, then `hdDisable(HD_FORCE_OUTPUT)`), stops the callback,
-//!   and the server closes the client and returns the error: the process exits non-zero. The protocol
-//!   has no code for a device fault, so no ERROR frame is invented for it.
+//! - **Device faults.** An HD force error (0x02xx: warm motors, force, impulse or velocity over the
+//!   device's limit) is counted, ramps assistance off and latches it off until the client commands it
+//!   off ([`control::Servo::force_error`]); the loop goes on and the client gets a non-fatal ERROR 11,
+//!   at most one a second ([`server::ForceErrorReports`]). Any other HD error, a servo that stops
+//!   ticking or a panic in it zeroes the force (one zero-force frame, then
+//!   `hdDisable(HD_FORCE_OUTPUT)`), stops the callback, and the server sends the client a fatal ERROR
+//!   10 naming the fault, closes it and returns the error: the process exits non-zero. Codes 10 and 11
+//!   are the bridge's additions to the spec's table (`protocol/README.md` decision 16).
 
 pub mod cli;
 pub mod control;

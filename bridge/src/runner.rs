@@ -196,6 +196,8 @@ pub struct ServoState {
     pub assist_active: bool,
     /// Held off by the watchdog latch.
     pub latched: bool,
+    /// Held off by a device force error, until the client commands assistance off.
+    pub force_latched: bool,
     /// Ticks so far.
     pub tick: u64,
 }
@@ -211,6 +213,7 @@ impl Default for ServoState {
             buttons: 0,
             assist_active: false,
             latched: true,
+            force_latched: false,
             tick: 0,
         }
     }
@@ -230,7 +233,10 @@ impl Words<STATE_WORDS> for ServoState {
         for i in 0..7 {
             w[10 + i] = self.features[i].to_bits();
         }
-        w[17] = self.buttons as u64 | (self.assist_active as u64) << 8 | (self.latched as u64) << 9;
+        w[17] = self.buttons as u64
+            | (self.assist_active as u64) << 8
+            | (self.latched as u64) << 9
+            | (self.force_latched as u64) << 10;
         w[18] = self.tick;
         w
     }
@@ -245,6 +251,7 @@ impl Words<STATE_WORDS> for ServoState {
             buttons: (w[17] & 0xff) as u8,
             assist_active: w[17] & (1 << 8) != 0,
             latched: w[17] & (1 << 9) != 0,
+            force_latched: w[17] & (1 << 10) != 0,
             tick: w[18],
         }
     }
@@ -461,10 +468,12 @@ pub struct ServoTask {
 }
 
 impl ServoTask {
-    /// Record a device error: non-fatal ones are counted, a fatal one is kept and stops the loop.
+    /// Record a device error: a non-fatal one (a force error) is counted and latches assistance off
+    /// ([`Servo::force_error`]); a fatal one is kept and stops the loop.
     fn device_error(&mut self, e: DeviceError) -> Flow {
         match e.kind() {
             ErrorKind::NonFatal => {
+                self.servo.force_error();
                 self.shared.nonfatal.fetch_add(1, Ordering::AcqRel);
                 if let DeviceError::Hd { code, .. } = e {
                     self.shared
@@ -544,6 +553,7 @@ impl ServoTask {
             buttons: sample.buttons,
             assist_active: self.servo.assist_active(),
             latched: self.servo.latched(),
+            force_latched: self.servo.force_latched(),
             tick: self.timing.ticks,
         });
         self.timing.work_done(now);
@@ -926,6 +936,7 @@ mod tests {
             buttons: 3,
             assist_active: true,
             latched: false,
+            force_latched: true,
             tick: 99,
         };
         assert_eq!(ServoState::from_words(s.to_words()), s);

@@ -152,6 +152,56 @@ async fn refuse_busy(socket: TcpStream) {
 /// Deadline of the ERROR 7 sent to a second client.
 const REFUSAL_SEND: Duration = Duration::from_secs(1);
 
+/// The fatal ERROR 10 for the runner's fault, if it has one (`protocol/README.md` decision 16).
+fn fault_error(link: &Link) -> Option<ErrorMsg> {
+    let fault = link.fault()?;
+    Some(ErrorMsg::new(
+        ErrorCode::DeviceFault,
+        0,
+        format!("device fault: {fault}; the force is zeroed and the bridge stops"),
+    ))
+}
+
+/// Shortest time between two ERROR 11 frames while force errors go on.
+pub const FORCE_ERROR_REPORT_EVERY: Duration = Duration::from_secs(1);
+
+/// Turns the runner's count of device force errors into ERROR 11 frames (not fatal): one when the count
+/// grows, then at most one per [`FORCE_ERROR_REPORT_EVERY`] while it keeps growing. Pure.
+#[derive(Debug, Default)]
+pub struct ForceErrorReports {
+    /// Errors already reported.
+    reported: u64,
+    /// When the last ERROR 11 went out.
+    last: Option<std::time::Instant>,
+}
+
+impl ForceErrorReports {
+    /// The ERROR 11 to send now, given the runner's error count and last code, if any.
+    pub fn next(&mut self, count: u64, code: u32, now: std::time::Instant) -> Option<ErrorMsg> {
+        if count <= self.reported {
+            return None;
+        }
+        if self
+            .last
+            .is_some_and(|t| now.saturating_duration_since(t) < FORCE_ERROR_REPORT_EVERY)
+        {
+            return None;
+        }
+        let new = count - self.reported;
+        self.reported = count;
+        self.last = Some(now);
+        Some(ErrorMsg::new(
+            ErrorCode::DeviceForceError,
+            0,
+            format!(
+                "device force error 0x{code:04x} {} ({new} new, {count} in all): assistance is ramped off \
+                 and held off until an ASSIST with on = 0",
+                crate::device::openhaptics::hd::error_name(code)
+            ),
+        ))
+    }
+}
+
 /// Why a bounded send ended the connection, if it did.
 fn sent<E>(r: Result<Result<(), E>, tokio::time::error::Elapsed>) -> Option<String> {
     match r {
@@ -208,13 +258,28 @@ impl Handler {
         let limit = self.cfg.idle_timeout;
         tracing::info!(peer = %self.peer, "client connected");
 
+        let mut force_errors = ForceErrorReports::default();
         let reason: String = loop {
             tokio::select! {
-                _ = self.shutdown.recv() => break "bridge shutting down".into(),
+                _ = self.shutdown.recv() => {
+                    // The server stops on a device fault too: say so before closing.
+                    if let (true, Some(err)) = (hello_done, fault_error(&self.link)) {
+                        let _ = timeout(limit, output.send(Message::Error(err))).await;
+                        break "device fault".into();
+                    }
+                    break "bridge shutting down".into();
+                }
                 _ = sleep_until(deadline) => break format!("idle for {:?}", self.cfg.idle_timeout),
                 _ = stream.tick(), if hello_done => {
-                    if self.link.fault().is_some() {
+                    if let Some(err) = fault_error(&self.link) {
+                        let _ = timeout(limit, output.send(Message::Error(err))).await;
                         break "device fault".into();
+                    }
+                    let (count, code) = self.link.nonfatal_errors();
+                    if let Some(err) = force_errors.next(count, code, Instant::now().into_std()) {
+                        if let Some(why) = sent(timeout(limit, output.send(Message::Error(err))).await) {
+                            break why;
+                        }
                     }
                     self.link.collect_garbage();
                     if let Some(why) = sent(timeout(limit, output.send(device_state(&self.link))).await) {
@@ -406,4 +471,46 @@ pub fn device_state(link: &Link) -> Message {
         assist_active: s.assist_active as u8,
         features: s.features.map(|x| x as f32),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn force_errors_are_reported_once_then_at_most_once_a_second() {
+        let mut r = ForceErrorReports::default();
+        let t0 = std::time::Instant::now();
+        assert!(r.next(0, 0, t0).is_none(), "nothing to report");
+        let first = r.next(1, 0x0200, t0).expect("the first error is reported");
+        assert_eq!(first.error_code(), Ok(ErrorCode::DeviceForceError));
+        assert_eq!(first.fatal, 0, "a force error is not fatal");
+        assert!(
+            first.message.contains("HD_WARM_MOTORS"),
+            "{}",
+            first.message
+        );
+        // A storm within the second: silent.
+        for k in 2..50 {
+            assert!(r
+                .next(k, 0x0201, t0 + Duration::from_millis(k * 10))
+                .is_none());
+        }
+        // After a second: one more, counting what came meanwhile.
+        let later = r
+            .next(60, 0x0201, t0 + Duration::from_millis(1000))
+            .expect("reported again after a second");
+        assert!(
+            later.message.contains("59 new, 60 in all"),
+            "{}",
+            later.message
+        );
+        assert!(
+            later.message.contains("HD_EXCEEDED_MAX_FORCE"),
+            "{}",
+            later.message
+        );
+        // No new errors: nothing, however long it has been.
+        assert!(r.next(60, 0x0201, t0 + Duration::from_secs(10)).is_none());
+    }
 }

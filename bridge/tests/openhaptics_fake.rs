@@ -172,7 +172,8 @@ fn force_loop_survives_a_force_error_and_stops_with_zero_force_on_a_comm_error()
         "e should be the height above the line"
     );
 
-    // A force error: counted, loop goes on.
+    // A force error: counted, the loop goes on, and assistance ramps off and stays off while ASSIST
+    // stays on.
     hooks.inject(0x0200); // HD_WARM_MOTORS
     wait_for(
         "the warm-motors error to be seen",
@@ -181,13 +182,27 @@ fn force_loop_survives_a_force_error_and_stops_with_zero_force_on_a_comm_error()
     );
     assert_eq!(link.nonfatal_errors(), (1, 0x0200));
     let before = hooks.callbacks();
-    beat(Duration::from_millis(100));
+    beat(Duration::from_millis(300));
     assert!(
-        hooks.callbacks() > before + 30,
+        hooks.callbacks() > before + 100,
         "the loop stopped after a non-fatal error"
     );
     assert!(runner.is_running());
     assert!(link.fault().is_none());
+    let s = link.state();
+    assert!(s.force_latched && !s.assist_active, "{s:?}");
+    assert_eq!(
+        hooks.vec3("fakehd_applied_force"),
+        [0.0; 3],
+        "force not ramped off"
+    );
+    // ASSIST off, then on: assistance comes back.
+    link.assist(false, Phase::Tracking);
+    beat(Duration::from_millis(50));
+    assert!(!link.state().force_latched);
+    link.assist(true, Phase::Tracking);
+    beat(Duration::from_millis(400));
+    assert!(link.state().assist_active);
     assert!(norm(hooks.vec3("fakehd_applied_force")) > 0.2);
 
     // A communication error: fatal.
@@ -258,17 +273,23 @@ fn server_returns_the_device_fault_and_closes_the_client() {
             other => panic!("expected BRIDGE_WELCOME, got {other:?}"),
         }
         hooks.inject(0x0304); // HD_TIMER_ERROR
-                              // The client sees the stream end.
+                              // The client gets a fatal ERROR 10 naming the fault, then sees the stream end.
+        let mut fatal = None;
         let closed = tokio::time::timeout(Duration::from_secs(2), async {
             loop {
                 match c.next().await {
                     None | Some(Err(_)) => break,
+                    Some(Ok(Message::Error(e))) => fatal = Some(e),
                     Some(Ok(_)) => {}
                 }
             }
         })
         .await;
         assert!(closed.is_ok(), "client not closed after the device fault");
+        let e = fatal.expect("no ERROR before the close");
+        assert_eq!(e.error_code(), Ok(iart_protocol::ErrorCode::DeviceFault));
+        assert_eq!(e.fatal, 1);
+        assert!(e.message.contains("HD_TIMER_ERROR"), "{}", e.message);
         tokio::time::timeout(Duration::from_secs(2), server)
             .await
             .expect("server did not stop")
@@ -281,6 +302,99 @@ fn server_returns_the_device_fault_and_closes_the_client() {
         other => panic!("expected a device fault, got {other:?}"),
     }
     assert_eq!(hooks.vec3("fakehd_applied_force"), [0.0; 3]);
+    drop(runner);
+}
+
+#[test]
+fn a_force_error_reaches_the_client_as_one_non_fatal_error_and_holds_assistance_off() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let hooks = Hooks::load();
+    hooks.reset();
+    hooks.set_position([0.0, 20.0, 0.0]);
+    let runner = Runner::start(spec(), RunnerConfig::default()).unwrap();
+    let link = runner.link();
+    let cfg = ServerConfig::for_runner(&runner);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        use futures::{SinkExt, StreamExt};
+        use iart_protocol::{Assist, BridgeHello, ErrorCode, IartCodec, Message, Trajectory};
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(server::run(listener, link.clone(), cfg, async {
+            let _ = stop_rx.await;
+        }));
+        let sock = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let mut c = tokio_util::codec::Framed::new(sock, IartCodec::new());
+        c.send(Message::BridgeHello(BridgeHello {
+            version: 1,
+            client: "force-error-test".into(),
+            stream_hz: 100,
+        }))
+        .await
+        .unwrap();
+        c.send(Message::Trajectory(Trajectory {
+            points: vec![[-60.0, 0.0, 0.0], [60.0, 0.0, 0.0]],
+            radius: 0.0,
+        }))
+        .await
+        .unwrap();
+        let assist = |on: u8| Message::Assist(Assist { on, phase: 1 });
+        // Reads for `d`, sending ASSIST `on` every 20 ms (as a client forwards decisions); returns the
+        // ERRORs and the last DEVICE_STATE's assist_active.
+        async fn run_for(
+            c: &mut tokio_util::codec::Framed<tokio::net::TcpStream, IartCodec>,
+            d: Duration,
+            msg: &Message,
+        ) -> (Vec<iart_protocol::ErrorMsg>, Option<u8>) {
+            let end = tokio::time::Instant::now() + d;
+            let mut errors = Vec::new();
+            let mut active = None;
+            let mut beat = tokio::time::interval(Duration::from_millis(20));
+            loop {
+                tokio::select! {
+                    _ = tokio::time::sleep_until(end) => break,
+                    _ = beat.tick() => c.send(msg.clone()).await.unwrap(),
+                    m = c.next() => match m {
+                        Some(Ok(Message::Error(e))) => errors.push(e),
+                        Some(Ok(Message::DeviceState(s))) => active = Some(s.assist_active),
+                        Some(Ok(_)) => {}
+                        other => panic!("stream ended: {other:?}"),
+                    },
+                }
+            }
+            (errors, active)
+        }
+        let (errors, active) = run_for(&mut c, Duration::from_millis(500), &assist(1)).await;
+        assert!(errors.is_empty(), "{errors:?}");
+        assert_eq!(active, Some(1), "assistance on before the error");
+
+        hooks.inject(0x0201); // HD_EXCEEDED_MAX_FORCE
+        let (errors, active) = run_for(&mut c, Duration::from_millis(500), &assist(1)).await;
+        assert_eq!(errors.len(), 1, "one ERROR 11: {errors:?}");
+        assert_eq!(errors[0].error_code(), Ok(ErrorCode::DeviceForceError));
+        assert_eq!(errors[0].fatal, 0);
+        assert!(
+            errors[0].message.contains("HD_EXCEEDED_MAX_FORCE"),
+            "{}",
+            errors[0].message
+        );
+        assert_eq!(active, Some(0), "assistance held off while ASSIST stays on");
+        assert_eq!(hooks.vec3("fakehd_applied_force"), [0.0; 3]);
+
+        // Off, then on again: assistance is back, on the same connection.
+        let _ = run_for(&mut c, Duration::from_millis(100), &assist(0)).await;
+        let (errors, active) = run_for(&mut c, Duration::from_millis(500), &assist(1)).await;
+        assert!(errors.is_empty(), "{errors:?}");
+        assert_eq!(active, Some(1), "assistance back after off, on");
+        assert!(norm(hooks.vec3("fakehd_applied_force")) > 0.2);
+        let _ = stop_tx.send(());
+        tokio::time::timeout(Duration::from_secs(2), server)
+            .await
+            .expect("server did not stop")
+            .unwrap()
+            .unwrap();
+    });
     drop(runner);
 }
 

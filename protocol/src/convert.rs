@@ -65,6 +65,8 @@ byte_enum!(ErrorCode, u16, "error code", {
     Busy = 7 => "server busy",
     ModelFailure = 8 => "model failure",
     Storage = 9 => "storage failure",
+    DeviceFault = 10 => "device fault",
+    DeviceForceError = 11 => "device force error",
 });
 
 impl ErrorCode {
@@ -72,7 +74,10 @@ impl ErrorCode {
     pub fn is_fatal(self) -> bool {
         !matches!(
             self,
-            ErrorCode::InvalidState | ErrorCode::SeqNotIncreasing | ErrorCode::ModelFailure
+            ErrorCode::InvalidState
+                | ErrorCode::SeqNotIncreasing
+                | ErrorCode::ModelFailure
+                | ErrorCode::DeviceForceError
         )
     }
 

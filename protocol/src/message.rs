@@ -59,7 +59,8 @@ pub enum Source {
     Override = 3,
 }
 
-/// Error codes of the spec's error table.
+/// Error codes of the spec's error table, and the two the haptic bridge adds (`protocol/README.md`
+/// decision 16): 10 device fault (fatal) and 11 device force error (not fatal).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u16)]
 pub enum ErrorCode {
@@ -72,6 +73,8 @@ pub enum ErrorCode {
     Busy = 7,
     ModelFailure = 8,
     Storage = 9,
+    DeviceFault = 10,
+    DeviceForceError = 11,
 }
 
 /// HELLO (0x01), client -> server. `mode` stays a raw byte so a server can answer a bad one with ERROR.

@@ -548,7 +548,10 @@ fn type_byte_and_name_match_the_spec_table() {
 
 #[test]
 fn error_code_table() {
-    let fatal = [true, true, true, true, false, false, true, false, true];
+    // 1-9 from the spec's table, 10 and 11 the bridge's (protocol/README.md decision 16).
+    let fatal = [
+        true, true, true, true, false, false, true, false, true, true, false,
+    ];
     for (i, f) in fatal.iter().enumerate() {
         let code = i as u16 + 1;
         let e = ErrorCode::try_from(code).unwrap();
@@ -556,7 +559,7 @@ fn error_code_table() {
         assert_eq!(e.code(), code);
         assert_eq!(e.is_fatal(), *f, "code {code}");
     }
-    for bad in [0u16, 10, 0xEE, u16::MAX] {
+    for bad in [0u16, 12, 0xEE, u16::MAX] {
         assert_eq!(
             ErrorCode::try_from(bad),
             Err(UnknownValue {

@@ -139,6 +139,26 @@ namespace Iart.Client.Tests
         }
 
         [Test]
+        public void TheBridgesDeviceErrorCodesAreNamedAndKeepTheirFatalByte()
+        {
+            // protocol/README.md decision 16: 10 device fault (fatal), 11 device force error (not fatal).
+            ErrorMsg fault = new ErrorMsg { Code = 10, Fatal = 1, Seq = 0, Text = "HD_COMM_ERROR" };
+            ErrorMsg force = new ErrorMsg { Code = 11, Fatal = 0, Seq = 0, Text = "HD_WARM_MOTORS" };
+            IartServerException f = new IartServerException(fault, "bridge");
+            IartServerException w = new IartServerException(force, "bridge");
+            Assert.AreEqual(ErrorCode.DeviceFault, f.ErrorCode);
+            Assert.AreEqual(ErrorCode.DeviceForceError, w.ErrorCode);
+            Assert.IsTrue(f.Fatal);
+            Assert.IsFalse(w.Fatal);
+            StringAssert.Contains("device fault", f.Message);
+            StringAssert.Contains("device force error", w.Message);
+            // And they survive the codec.
+            ErrorMsg back = (ErrorMsg)Codec.DecodeFrame(Codec.Encode(force));
+            Assert.AreEqual(11, back.Code);
+            Assert.AreEqual(0, back.Fatal);
+        }
+
+        [Test]
         public void ZeroLengthIsAFrameLengthError()
         {
             Assert.AreEqual(DecodeErrorKind.FrameLength, DecodeFails(new byte[] { 0, 0, 0, 0 }).Kind);

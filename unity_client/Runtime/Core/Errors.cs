@@ -126,6 +126,8 @@ namespace Iart.Client.Core
                 case 7: return "server busy";
                 case 8: return "model failure";
                 case 9: return "storage failure";
+                case 10: return "device fault";
+                case 11: return "device force error";
                 default: return "unknown code";
             }
         }

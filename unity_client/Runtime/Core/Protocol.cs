@@ -96,7 +96,9 @@ namespace Iart.Client.Core
         Override = 3,
     }
 
-    /// <summary>Error codes of the spec's error table.</summary>
+    /// <summary>Error codes of the spec's error table, plus the haptic bridge's 10 (device fault, fatal)
+    /// and 11 (device force error: assistance latched off until an ASSIST off; not fatal), as
+    /// protocol/README.md decision 16 defines them. Act on the frame's fatal byte, not on the code.</summary>
     public enum ErrorCode : ushort
     {
         Malformed = 1,
@@ -108,6 +110,8 @@ namespace Iart.Client.Core
         Busy = 7,
         ModelFailure = 8,
         Storage = 9,
+        DeviceFault = 10,
+        DeviceForceError = 11,
     }
 
     /// <summary>A 3-vector of f32 (device frame, mm). Unity code converts to and from UnityEngine.Vector3.</summary>
