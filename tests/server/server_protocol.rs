@@ -2,7 +2,7 @@
 //! disk, and decisions checked against `reference_forward` on the same windows (a real ONNX model built
 //! from seeded random weights, run by tract — nothing mocked).
 
-mod server_util;
+use crate::server_util;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

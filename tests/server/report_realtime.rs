@@ -2,7 +2,7 @@
 //! therapist's shadow key recorded): figures checked against an independent count, the paired t-test
 //! against its formula, plots written; bad input refused with nothing written.
 
-mod dagger_util;
+use crate::dagger_util;
 
 use dagger_util::*;
 use iart::report::cli::{run_report, ReportArgs};

@@ -1,7 +1,7 @@
 //! `iart retrain` through its library entry point and its binary: β-weighted override windows, warm start,
 //! registry promotion, and every bad input leaving the models directory untouched.
 
-mod dagger_util;
+use crate::dagger_util;
 
 use std::path::Path;
 

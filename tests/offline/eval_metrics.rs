@@ -1,7 +1,7 @@
 //! `iart eval` figures on crafted recordings and a closed-form model, against a confusion matrix the
 //! test computes itself from the recording (not through `iart::eval`).
 
-mod eval_util;
+use crate::eval_util;
 
 use eval_util::*;
 use serde_json::Value;

@@ -2,7 +2,7 @@
 //! recordings (or, without them, on the evaluation data, said so) and scored on the evaluation windows;
 //! `--json` carries the same keys per baseline.
 
-mod eval_util;
+use crate::eval_util;
 
 use eval_util::*;
 use serde_json::Value;

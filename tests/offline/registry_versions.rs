@@ -1,7 +1,7 @@
 //! The model registry: numbered versions, `current` in the server's format, promote / rollback, and
 //! models that fail to load are never registered or promoted.
 
-mod dagger_util;
+use crate::dagger_util;
 
 use dagger_util::*;
 use iart::registry::{Registry, RegistryError};

@@ -2,7 +2,7 @@
 //! subject is tested on a curve it did not demonstrate on, and the report, summary and per-subject files
 //! are written.
 
-mod eval_util;
+use crate::eval_util;
 
 use eval_util::*;
 use serde_json::Value;

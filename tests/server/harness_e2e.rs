@@ -1,7 +1,7 @@
 //! The harness against a real in-process assist server: `replay` streams a recording and gets back exactly
 //! the decisions the server itself recorded; `load` runs concurrent 30 Hz sessions with no missing reply.
 
-mod server_util;
+use crate::server_util;
 
 use std::time::Duration;
 

@@ -1,7 +1,7 @@
 //! Graceful shutdown of the assist server over real sockets: in-flight sessions get their recordings
 //! flushed, fsynced and their sidecars closed with `ended: "shutdown"`, and `run` returns only then.
 
-mod server_util;
+use crate::server_util;
 
 use iart::recording::{read_file, Sidecar};
 use iart_protocol::{Message, Mode};

@@ -2,7 +2,7 @@
 //! recordings): every case is tested on a curve of another family, every baseline is scored beside
 //! the model, and the summary, report and plot are written; an unknown family is refused by name.
 
-mod eval_util;
+use crate::eval_util;
 
 use eval_util::*;
 use serde_json::Value;

@@ -1,7 +1,7 @@
 //! `iart eval` on bad input: each error names the file (and line and column where there is one), and
 //! nothing is written (no plot).
 
-mod eval_util;
+use crate::eval_util;
 
 use std::path::Path;
 
