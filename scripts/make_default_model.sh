@@ -11,12 +11,15 @@
 # 3. Trains with `iart train`'s default (the generalise preset: a committee of five 16-unit LSTMs on
 #    e, v, is_track, one per fold of the demonstrations' trials, early-stopped on held-out trials and
 #    folded into one graph), seed 42, into models/default.onnx (+ models/default.loss.png).
+# 3b. DAgger rounds (ROUNDS, default 2): the model decides in closed loop for each development subject
+#    (`iart simulate --model`, seed 300 + 10 round + subject, the history and too-often therapists in
+#    shadow), the rollouts join the training data and the model is trained again.
 # 4. Simulates held-out recordings on curves never trained on (sinusoid, square, zigzag, line; seed
 #    200 + subject) and evaluates the model on them with both baselines fitted on the training data,
 #    writing OUT_DIR/eval.txt, OUT_DIR/eval.json and OUT_DIR/eval.png (the first two also copied to
 #    models/default.eval.txt and models/default.eval.json).
 #
-# Environment: DEMO_SECONDS (60), TEST_SECONDS (60), THREADS (all cores),
+# Environment: DEMO_SECONDS (60), TEST_SECONDS (60), ROUNDS (2), THREADS (all cores),
 # IART (binary; default: built here with `cargo build --release`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,6 +27,7 @@ cd "$(dirname "$0")/.."
 OUT=${1:-target/default-model}
 DEMO_SECONDS=${DEMO_SECONDS:-60}
 TEST_SECONDS=${TEST_SECONDS:-60}
+ROUNDS=${ROUNDS:-2}
 TRAIN_CURVES=(helix figure8 trefoil circle spiral)
 TEST_CURVES=(sinusoid square zigzag line)
 
@@ -58,6 +62,24 @@ rm -rf "$OUT/families"
 train+=("$OUT"/families/*/demo.csv)
 
 "$IART" train "${train[@]}" --out models/default.onnx --seed 42 "${THREAD_FLAG[@]}"
+
+# DAgger with the simulated therapists as the experts: in each round the current model decides, in
+# closed loop, for every development subject (with the history and the too-often therapist labelling in
+# shadow), and the model is trained again on the demonstrations plus every rollout so far.
+rm -rf "$OUT/rollouts"
+mkdir -p "$OUT/rollouts"
+for r in $(seq 1 "$ROUNDS"); do
+  for s in 1 2 3 4 5 6 7 8 9; do
+    c=${TRAIN_CURVES[$(( (s - 1) % ${#TRAIN_CURVES[@]} ))]}
+    for th in history too-often; do
+      f="$OUT/rollouts/r$r-s$s-$th-$c.csv"
+      "$IART" simulate --model models/default.onnx --curve "$c" --subject "$s" --therapist "$th" \
+        --seconds "$DEMO_SECONDS" --seed $((300 + 10 * r + s)) --out "$f"
+      train+=("$f")
+    done
+  done
+  "$IART" train "${train[@]}" --out models/default.onnx --seed 42 "${THREAD_FLAG[@]}"
+done
 
 "$IART" eval --model models/default.onnx "${heldout[@]}" --baselines --train "${train[@]}" \
   --plot "$OUT/eval.png" | tee "$OUT/eval.txt"

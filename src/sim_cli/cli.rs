@@ -1,7 +1,7 @@
 //! `iart curves` (list the library, export a curve as CSV) and `iart simulate` (a simulated demonstration
 //! written as a recording): flag parsing and validation only; the work is in [`super`].
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
@@ -164,6 +164,13 @@ pub struct SimulateArgs {
     /// Output recording CSV (the sidecar goes next to it as `.json`).
     #[arg(long, short)]
     pub out: PathBuf,
+    /// Let this model decide instead of the therapist (closed loop, simulated time, one frame of
+    /// latency as over the network): the recording is an assist session whose `label` is the
+    /// therapist's shadow key (2 would assist, 1 would not), `assist` the model's decision and `source`
+    /// 1. Such recordings train like demonstrations: they label the states the model itself leads the
+    /// patient into (DAgger with the simulated therapist as the expert).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// No summary line.
     #[arg(long, short)]
     pub quiet: bool,
@@ -189,6 +196,9 @@ pub fn run_simulate(args: SimulateArgs) -> anyhow::Result<()> {
         seed: args.seed,
         rate_hz: args.rate_hz,
     };
+    if let Some(model) = &args.model {
+        return simulate_closed_loop(&sim, model, &args);
+    }
     let rows = simulate_to_file(&sim, &args.out)?;
     if !args.quiet {
         let on = rows.iter().filter(|r| r.label == 2).count();
@@ -199,6 +209,41 @@ pub fn run_simulate(args: SimulateArgs) -> anyhow::Result<()> {
             sim.therapist,
             rows.len(),
             100.0 * on as f64 / rows.len().max(1) as f64,
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// `iart simulate --model`: the model decides, the therapist labels in shadow (see the flag's doc).
+fn simulate_closed_loop(sim: &SimSpec, model: &Path, args: &SimulateArgs) -> anyhow::Result<()> {
+    use crate::experiments::closed_loop::{self, LoopMode};
+    let policy = crate::model::load_policy(model, crate::model::Backend::Native)
+        .with_context(|| format!("loading --model {}", model.display()))?;
+    let mut world = super::world_of(sim, None)?;
+    let run = closed_loop::run(policy.as_ref(), &mut world, sim.seconds, LoopMode::Assist)
+        .with_context(|| format!("running {} in the loop", model.display()))?;
+    let mut side = super::sidecar(sim, &run.rows);
+    side.mode = "assist".into();
+    side.model = policy.id().to_string();
+    side.model_requested = model.display().to_string();
+    side.extra
+        .insert("closed_loop".into(), serde_json::json!(true));
+    super::write_recording(&args.out, &run.rows, &side)?;
+    if !args.quiet {
+        let n = run.rows.len().max(1) as f64;
+        let would = run.therapist_on.iter().filter(|&&on| on).count() as f64;
+        let did = run.rows.iter().filter(|r| r.assist == 1).count() as f64;
+        eprintln!(
+            "iart simulate: subject {} on {}, model {} deciding, therapist {} in shadow: {} samples, \
+             the model assisted {:.1}%, the therapist would have {:.1}% → {}",
+            sim.subject,
+            sim.curve_label,
+            policy.id(),
+            sim.therapist,
+            run.rows.len(),
+            100.0 * did / n,
+            100.0 * would / n,
             args.out.display()
         );
     }

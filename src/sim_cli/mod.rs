@@ -136,6 +136,13 @@ pub fn simulate_rows_with(
     spec: &SimSpec,
     limits: Option<ForceLimits>,
 ) -> Result<Vec<Row>, SimSpecError> {
+    let mut world = world_of(spec, limits)?;
+    Ok(rows_of(world.run(spec.seconds)))
+}
+
+/// The world of `spec` (its preset subject, its named therapist, its curve and seed), with the force
+/// shaped by `limits` (`None`: the ideal ER force).
+pub fn world_of(spec: &SimSpec, limits: Option<ForceLimits>) -> Result<World, SimSpecError> {
     let subject = Subject::preset(spec.subject).ok_or(SimSpecError::Subject(spec.subject))?;
     let therapist = therapist_by_name(&spec.therapist, spec.assist_returning)
         .ok_or_else(|| SimSpecError::Therapist(spec.therapist.clone()))?;
@@ -148,8 +155,7 @@ pub fn simulate_rows_with(
         limits,
         ..WorldConfig::default()
     };
-    let mut world = World::new(spec.curve.clone(), subject, therapist, cfg)?;
-    Ok(rows_of(world.run(spec.seconds)))
+    Ok(World::new(spec.curve.clone(), subject, therapist, cfg)?)
 }
 
 /// Recording rows of simulated samples: the therapist's decision is the row's action and `assist`.

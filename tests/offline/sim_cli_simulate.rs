@@ -333,3 +333,86 @@ fn bad_input_names_the_problem_and_writes_nothing() {
         &["teeth"],
     );
 }
+
+#[test]
+fn a_model_in_the_loop_decides_and_the_therapist_labels_in_shadow() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.onnx");
+    let meta = iart::model::read_meta(&model).unwrap();
+    let flags = [
+        "--curve",
+        "helix",
+        "--subject",
+        "8",
+        "--therapist",
+        "history",
+        "--seconds",
+        "10",
+        "--seed",
+        "3",
+        "--model",
+        model.to_str().unwrap(),
+    ];
+    let a = simulate(dir.path(), "a.csv", &flags);
+    let b = simulate(dir.path(), "b.csv", &flags);
+    assert_eq!(
+        std::fs::read(&a).unwrap(),
+        std::fs::read(&b).unwrap(),
+        "deterministic"
+    );
+    let side: Sidecar =
+        serde_json::from_str(&std::fs::read_to_string(recording::sidecar_path(&a)).unwrap())
+            .unwrap();
+    assert_eq!(side.mode, "assist");
+    assert!(side.model.starts_with("default@"), "{}", side.model);
+    let rows = recording::read_file(&a).unwrap().rows;
+    assert_eq!(rows.len(), 300);
+    let threshold = meta.threshold;
+    for (k, r) in rows.iter().enumerate() {
+        assert!(
+            r.label == 1 || r.label == 2,
+            "row {k}: the shadow key, {}",
+            r.label
+        );
+        if k + 1 < meta.window {
+            assert!(
+                r.p_assist.is_nan() && r.assist == 0 && r.source == 0,
+                "row {k}: warm-up"
+            );
+        } else {
+            assert_eq!(r.source, 1, "row {k}: the model decides");
+            assert_eq!(
+                r.assist == 1,
+                r.p_assist > threshold,
+                "row {k}: decision = p > threshold"
+            );
+        }
+    }
+    // The therapist's shadow key is what such a recording teaches.
+    let ds = iart::train::load_files(std::slice::from_ref(&a), meta.window).unwrap();
+    let labels: Vec<f32> = rows[meta.window - 1..]
+        .iter()
+        .map(|r| f32::from(u8::from(r.label == 2)))
+        .collect();
+    assert_eq!(ds.targets, labels);
+    // Without the plain simulator's rows: another decision-maker gives another recording.
+    let plain = simulate(dir.path(), "plain.csv", &flags[..10]);
+    assert_ne!(std::fs::read(&plain).unwrap(), std::fs::read(&a).unwrap());
+    // A model that is not there: the flag and the file are named, nothing is written.
+    let out = dir.path().join("none.csv");
+    let missing = dir.path().join("missing.onnx");
+    let o = iart(&[
+        "simulate",
+        "--out",
+        out.to_str().unwrap(),
+        "--model",
+        missing.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--model") && err.contains("missing.onnx"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
