@@ -166,9 +166,9 @@ pub struct SimulateArgs {
     pub out: PathBuf,
     /// Let this model decide instead of the therapist (closed loop, simulated time, one frame of
     /// latency as over the network): the recording is an assist session whose `label` is the
-    /// therapist's shadow key (2 would assist, 1 would not), `assist` the model's decision and `source`
-    /// 1. Such recordings train like demonstrations: they label the states the model itself leads the
-    /// patient into (DAgger with the simulated therapist as the expert).
+    /// therapist's shadow key (2 would assist, 1 would not), `assist` the model's decision and
+    /// `source` 1 (model). Such recordings train like demonstrations: they label the states the model
+    /// itself leads the patient into (DAgger with the simulated therapist as the expert).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// No summary line.
