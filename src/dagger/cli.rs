@@ -17,7 +17,8 @@ pub struct RetrainArgs {
     /// Weight of each overridden window in the loss (β times its squared error).
     #[arg(long, default_value_t = DEFAULT_BETA)]
     pub beta: f32,
-    /// Fine-tune the current model instead of training from scratch.
+    /// Fine-tune the model that served the patient instead of training from scratch: their current
+    /// model, else the models directory's `default.onnx`, else the default built into the binary.
     #[arg(long)]
     pub warm_start: bool,
     /// The patient's reaction time (s): the model's decision over this long before each run of

@@ -417,7 +417,8 @@ pub struct RetrainOutcome {
     pub entry: Entry,
     /// Whether it was made current.
     pub promoted: bool,
-    /// The model the warm start began from (`<patient>/vN.onnx` or `default.onnx`).
+    /// The model the warm start began from (`<patient>/vN.onnx`, `default.onnx` or the built-in
+    /// default's name).
     pub parent: Option<String>,
     /// χ windows.
     pub demo_windows: usize,
@@ -437,23 +438,33 @@ pub struct RetrainOutcome {
     pub evaluation: serde_json::Value,
 }
 
-/// The model a warm start begins from: the patient's current model, else the shipped default.
-pub fn warm_start_base(models_dir: &Path, patient: &str) -> Result<(PathBuf, String), DaggerError> {
+/// The model a warm start begins from, as the server chooses what serves a patient: the patient's
+/// current model, else the models directory's default, else the default built into the binary. Returns
+/// its weights, metadata and name (the new model's `parent`).
+pub fn warm_start_base(
+    models_dir: &Path,
+    patient: &str,
+) -> Result<(model::LstmWeights, model::ModelMeta, String), DaggerError> {
     let reg = Registry::open(models_dir, patient)?;
-    if let Some(c) = reg.current()? {
-        return Ok((reg.path_of(&c), format!("{patient}/{c}")));
-    }
-    let d = models_dir.join(DEFAULT_MODEL);
-    if d.is_file() {
-        return Ok((d, DEFAULT_MODEL.to_string()));
-    }
-    Err(DaggerError::Config(format!(
-        "--warm-start: patient {patient} has no current model ({} is missing) and there is no {}",
-        reg.dir()
-            .join(crate::server::models::CURRENT_FILE)
-            .display(),
-        d.display()
-    )))
+    let (path, name) = if let Some(c) = reg.current()? {
+        (reg.path_of(&c), format!("{patient}/{c}"))
+    } else {
+        let d = models_dir.join(DEFAULT_MODEL);
+        if !d.is_file() {
+            let built_in = Path::new(crate::server::models::EMBEDDED_DEFAULT_NAME);
+            let (w, meta) =
+                model::read_weights_bytes(built_in, crate::server::models::EMBEDDED_DEFAULT)
+                    .map_err(|e| DaggerError::WarmStart(Box::new(e)))?;
+            return Ok((
+                w,
+                meta,
+                crate::server::models::EMBEDDED_DEFAULT_NAME.to_string(),
+            ));
+        }
+        (d, DEFAULT_MODEL.to_string())
+    };
+    let (w, meta) = model::read_weights(&path).map_err(|e| DaggerError::WarmStart(Box::new(e)))?;
+    Ok((w, meta, name))
 }
 
 /// Retrains `cfg.patient`'s model (see the module doc). Nothing is written unless training succeeded and
@@ -462,10 +473,7 @@ pub fn retrain(cfg: &RetrainConfig) -> Result<RetrainOutcome, DaggerError> {
     let t0 = Instant::now();
     let reg = Registry::open(&cfg.models_dir, &cfg.patient)?;
     let init = if cfg.warm_start {
-        let (path, name) = warm_start_base(&cfg.models_dir, &cfg.patient)?;
-        let (w, meta) =
-            model::read_weights(&path).map_err(|e| DaggerError::WarmStart(Box::new(e)))?;
-        Some((w, meta, name))
+        Some(warm_start_base(&cfg.models_dir, &cfg.patient)?)
     } else {
         None
     };

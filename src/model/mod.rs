@@ -53,7 +53,9 @@ mod ort_backend;
 pub use self::native_backend::{
     agreement, Agreement, NativePolicy, CHECK_WINDOWS, NATIVE_CHUNK, NATIVE_TOLERANCE,
 };
-pub use self::onnx::{keys, onnx_bytes, read_meta, read_weights, write_onnx, FORMAT, OPSET};
+pub use self::onnx::{
+    keys, onnx_bytes, read_meta, read_weights, read_weights_bytes, write_onnx, FORMAT, OPSET,
+};
 pub use self::reference::reference_forward;
 pub use self::synthetic::{synthetic_meta, synthetic_windows, SYNTHETIC_RC_MAX};
 pub use self::tract_backend::{TractPolicy, PAD_CROSSOVER, TRACT_BATCH_SIZES};

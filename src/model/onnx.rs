@@ -85,8 +85,15 @@ pub fn read_meta(path: &Path) -> Result<ModelMeta, ModelError> {
 
 /// Reads and validates `path`, returning its weights and metadata (for warm-start fine-tuning).
 pub fn read_weights(path: &Path) -> Result<(LstmWeights, ModelMeta), ModelError> {
-    let bytes = read_file(path)?;
-    let (_, meta, weights) = parse(path, &bytes)?;
+    read_weights_bytes(path, &read_file(path)?)
+}
+
+/// As [`read_weights`], on the file's bytes (`path` names them in errors).
+pub fn read_weights_bytes(
+    path: &Path,
+    bytes: &[u8],
+) -> Result<(LstmWeights, ModelMeta), ModelError> {
+    let (_, meta, weights) = parse(path, bytes)?;
     Ok((weights, meta))
 }
 

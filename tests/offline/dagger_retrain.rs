@@ -252,17 +252,33 @@ fn bad_input_gives_a_clear_message_and_writes_nothing() {
     // Bad β.
     let e = dagger::retrain(&cfg(root, true, 0.0, 1)).unwrap_err();
     assert_untouched(root, &before, &e, &["--beta 0"]);
+}
 
-    // Warm start without any model.
+#[test]
+fn a_warm_start_without_any_model_file_begins_from_the_built_in_default() {
+    // A models directory with neither the patient's model nor a default: the warm start begins from
+    // the default built into the binary, which is what the server served the patient.
+    let (fresh, _) = fixture();
     let empty = tempfile::tempdir().unwrap();
-    let mut c = cfg(root, true, 20.0, 1);
+    let mut c = cfg(fresh.path(), true, 20.0, 1);
     c.models_dir = empty.path().to_path_buf();
-    let e = dagger::retrain(&c).unwrap_err().to_string();
-    assert!(
-        e.contains("--warm-start") && e.contains("no current model"),
-        "{e}"
+    let built_in = iart::model::read_weights_bytes(
+        std::path::Path::new("built-in"),
+        iart::server::models::EMBEDDED_DEFAULT,
+    )
+    .unwrap()
+    .1;
+    let out = dagger::retrain(&c).unwrap();
+    assert_eq!(
+        out.parent.as_deref(),
+        Some(iart::server::models::EMBEDDED_DEFAULT_NAME)
     );
-    assert!(tree(empty.path()).is_empty());
+    let meta = iart::model::read_meta(&empty.path().join("p1").join(&out.entry.file)).unwrap();
+    assert_eq!(
+        meta.window, built_in.window,
+        "the built-in default's window"
+    );
+    assert_eq!(meta.hidden, built_in.hidden, "the built-in default's size");
 }
 
 #[test]
