@@ -82,6 +82,9 @@ pub enum RecordingError {
         expected: usize,
         found: usize,
     },
+    /// A sidecar that is not the JSON of a [`Sidecar`].
+    #[error("{path}: not a recording sidecar: {message}")]
+    Sidecar { path: PathBuf, message: String },
 }
 
 /// A recording read back from disk.
@@ -352,6 +355,28 @@ pub fn sidecar_path(csv: &Path) -> PathBuf {
     csv.with_extension("json")
 }
 
+/// Reads and parses the sidecar file `json` (the one home of that rule for every reader).
+pub fn read_sidecar_file(json: &Path) -> Result<Sidecar, RecordingError> {
+    let text = std::fs::read_to_string(json).map_err(|source| RecordingError::Io {
+        path: json.to_path_buf(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|e| RecordingError::Sidecar {
+        path: json.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// The sidecar of the recording `csv` ([`sidecar_path`]), `None` when there is no such file.
+pub fn read_sidecar(csv: &Path) -> Result<Option<Sidecar>, RecordingError> {
+    match read_sidecar_file(&sidecar_path(csv)) {
+        Err(RecordingError::Io { source, .. }) if source.kind() == io::ErrorKind::NotFound => {
+            Ok(None)
+        }
+        other => other.map(Some),
+    }
+}
+
 /// `ended` of a session whose server died before closing it, set when the next server starts.
 pub const ENDED_CRASHED: &str = "crashed";
 /// `ended` while a session is running.
@@ -370,6 +395,34 @@ pub fn recording_in_progress(csv: &Path) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_missing_sidecar_is_none_a_written_one_reads_back_and_a_bad_one_names_its_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let csv = dir.path().join("s.csv");
+        assert!(read_sidecar(&csv).unwrap().is_none(), "no sidecar: None");
+        let side = Sidecar {
+            protocol_version: 1,
+            session: "s".into(),
+            client: "test".into(),
+            patient: "p1".into(),
+            mode: "assist".into(),
+            model_requested: String::new(),
+            model: "m@1".into(),
+            started_utc: "1970-01-01T00:00:00Z".into(),
+            started_unix: 0.0,
+            samples: 3,
+            seq_gaps: 0,
+            ended: "bye".into(),
+            extra: serde_json::Map::new(),
+        };
+        std::fs::write(sidecar_path(&csv), serde_json::to_string(&side).unwrap()).unwrap();
+        assert_eq!(read_sidecar(&csv).unwrap(), Some(side));
+        std::fs::write(sidecar_path(&csv), "{\"protocol_version\": 1").unwrap();
+        let e = read_sidecar(&csv).unwrap_err();
+        assert!(matches!(e, RecordingError::Sidecar { .. }), "{e:?}");
+        assert!(e.to_string().contains("s.json"), "{e}");
+    }
 
     fn row(seq: u32) -> Row {
         Row {

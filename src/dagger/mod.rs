@@ -183,17 +183,20 @@ pub struct Gathered {
 
 fn read_sidecar(csv: &Path) -> Result<Sidecar, DaggerError> {
     let path = recording::sidecar_path(csv);
-    let text = std::fs::read_to_string(&path).map_err(|e| DaggerError::Sidecar {
-        path: path.clone(),
-        message: format!(
-            "cannot read the sidecar of {} ({e}), so its patient and mode are unknown",
-            csv.display()
-        ),
-    })?;
-    serde_json::from_str(&text).map_err(|e| DaggerError::Sidecar {
-        path,
-        message: format!("not a recording sidecar: {e}"),
-    })
+    match recording::read_sidecar_file(&path) {
+        Ok(side) => Ok(side),
+        Err(recording::RecordingError::Sidecar { message, .. }) => Err(DaggerError::Sidecar {
+            path,
+            message: format!("not a recording sidecar: {message}"),
+        }),
+        Err(e) => Err(DaggerError::Sidecar {
+            path,
+            message: format!(
+                "cannot read the sidecar of {} ({e}), so its patient and mode are unknown",
+                csv.display()
+            ),
+        }),
+    }
 }
 
 /// The recordings of `patient`: `<data_dir>/<patient>/*.csv`, sorted by name.

@@ -32,14 +32,7 @@ pub struct ReportArgs {
 }
 
 fn read_sidecar(csv: &std::path::Path) -> anyhow::Result<Option<Sidecar>> {
-    let p = recording::sidecar_path(csv);
-    match std::fs::read_to_string(&p) {
-        Ok(t) => Ok(Some(serde_json::from_str(&t).with_context(|| {
-            format!("{}: not a recording sidecar", p.display())
-        })?)),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-        Err(e) => Err(e).with_context(|| format!("reading {}", p.display())),
-    }
+    Ok(recording::read_sidecar(csv)?)
 }
 
 /// Reads the sessions the flags name: given files (sidecar optional) plus the patient's assist recordings.

@@ -209,10 +209,7 @@ pub fn recover_crashed(data_dir: &Path) -> io::Result<Vec<Recovered>> {
             .collect();
         sides.sort();
         for side in sides {
-            let Ok(text) = std::fs::read_to_string(&side) else {
-                continue;
-            };
-            let Ok(mut sidecar) = serde_json::from_str::<Sidecar>(&text) else {
+            let Ok(mut sidecar) = crate::recording::read_sidecar_file(&side) else {
                 continue;
             };
             let csv = side.with_extension("csv");
