@@ -52,7 +52,6 @@ use crate::eval::Metrics;
 use crate::model::{self, Backend, ModelError};
 use crate::recording::{self, Recording, RecordingError, Row, Sidecar};
 use crate::registry::{Entry, Registry, RegistryError};
-use crate::server::models::DEFAULT_MODEL;
 use crate::train::{self, data::check_recording, DataError, Dataset, TrainConfig, TrainError};
 
 /// Default β (the paper).
@@ -441,33 +440,23 @@ pub struct RetrainOutcome {
     pub evaluation: serde_json::Value,
 }
 
-/// The model a warm start begins from, as the server chooses what serves a patient: the patient's
-/// current model, else the models directory's default, else the default built into the binary. Returns
-/// its weights, metadata and name (the new model's `parent`).
+/// The model a warm start begins from: the one the server serves the patient
+/// ([`crate::server::models::resolve`]: their current model, else the models directory's default, else
+/// the default built into the binary). Returns its weights, metadata and name (the new model's `parent`).
 pub fn warm_start_base(
     models_dir: &Path,
     patient: &str,
 ) -> Result<(model::LstmWeights, model::ModelMeta, String), DaggerError> {
-    let reg = Registry::open(models_dir, patient)?;
-    let (path, name) = if let Some(c) = reg.current()? {
-        (reg.path_of(&c), format!("{patient}/{c}"))
+    use crate::server::models::{resolve, EMBEDDED_DEFAULT};
+    let r = resolve(models_dir, patient, "")
+        .map_err(|m| DaggerError::Config(format!("--warm-start: {m}")))?;
+    let read = if r.embedded {
+        model::read_weights_bytes(&r.path, EMBEDDED_DEFAULT)
     } else {
-        let d = models_dir.join(DEFAULT_MODEL);
-        if !d.is_file() {
-            let built_in = Path::new(crate::server::models::EMBEDDED_DEFAULT_NAME);
-            let (w, meta) =
-                model::read_weights_bytes(built_in, crate::server::models::EMBEDDED_DEFAULT)
-                    .map_err(|e| DaggerError::WarmStart(Box::new(e)))?;
-            return Ok((
-                w,
-                meta,
-                crate::server::models::EMBEDDED_DEFAULT_NAME.to_string(),
-            ));
-        }
-        (d, DEFAULT_MODEL.to_string())
+        model::read_weights(&r.path)
     };
-    let (w, meta) = model::read_weights(&path).map_err(|e| DaggerError::WarmStart(Box::new(e)))?;
-    Ok((w, meta, name))
+    let (w, meta) = read.map_err(|e| DaggerError::WarmStart(Box::new(e)))?;
+    Ok((w, meta, r.name))
 }
 
 /// Retrains `cfg.patient`'s model (see the module doc). Nothing is written unless training succeeded and

@@ -31,21 +31,17 @@ pub struct ReportArgs {
     pub no_plots: bool,
 }
 
-fn read_sidecar(csv: &std::path::Path) -> anyhow::Result<Option<Sidecar>> {
-    Ok(recording::read_sidecar(csv)?)
-}
-
 /// Reads the sessions the flags name: given files (sidecar optional) plus the patient's assist recordings.
 pub fn sessions(args: &ReportArgs) -> anyhow::Result<Vec<(Recording, Option<Sidecar>)>> {
     let mut out = Vec::new();
     for p in &args.recordings {
-        out.push((recording::read_file(p)?, read_sidecar(p)?));
+        out.push((recording::read_file(p)?, recording::read_sidecar(p)?));
     }
     if let Some(patient) = &args.patient {
         crate::server::session::validate_patient(patient)
             .map_err(|e| anyhow::anyhow!("--patient: {e}"))?;
         for p in crate::dagger::patient_recordings(&args.data, patient)? {
-            let side = read_sidecar(&p)?;
+            let side = recording::read_sidecar(&p)?;
             match &side {
                 Some(s) if s.mode == "assist" => {
                     if s.patient != *patient {
