@@ -16,10 +16,10 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     // Each helper adds its subcommand here, one line each: `Name(iart::module::cli::NameArgs),`
-    Serve(iart::server::cli::ServeArgs),
+    Serve(iart::cli::serve::ServeArgs),
     Harness(iart::harness::cli::HarnessArgs),
     /// Train an LSTM model from recordings.
-    Train(iart::train::cli::TrainArgs),
+    Train(iart::cli::train::TrainArgs),
     /// List the named reference curves, or export one as CSV.
     Curves(iart::sim_cli::cli::CurvesArgs),
     /// Simulate a demonstration (patient + therapist) and write it as a recording.
@@ -49,9 +49,9 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         // Each helper adds its arm here, one line each: `Command::Name(a) => iart::module::cli::run_name(a),`
-        Command::Serve(a) => iart::server::cli::run_serve(a),
+        Command::Serve(a) => iart::cli::serve::run_serve(a),
         Command::Harness(a) => iart::harness::cli::run_harness(a),
-        Command::Train(a) => iart::train::cli::run_train(a),
+        Command::Train(a) => iart::cli::train::run_train(a),
         Command::Curves(a) => iart::sim_cli::cli::run_curves(a),
         Command::Simulate(a) => iart::sim_cli::cli::run_simulate(a),
         Command::Eval(a) => iart::eval::cli::run_eval(a),

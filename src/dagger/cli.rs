@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use super::{retrain, RetrainConfig, DEFAULT_BETA, DEFAULT_REACTION_S, WARM_EPOCHS};
-use crate::train::{Preset, TrainConfig};
+use iart_train::{Preset, TrainConfig};
 
 /// Flags of `iart retrain`.
 #[derive(Args, Debug, Clone)]

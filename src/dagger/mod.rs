@@ -49,10 +49,14 @@ use serde_json::json;
 use sha2::Digest;
 
 use crate::eval::Metrics;
-use crate::model::{self, Backend, ModelError};
-use crate::recording::{self, Recording, RecordingError, Row, Sidecar};
 use crate::registry::{Entry, Registry, RegistryError};
-use crate::train::{self, data::check_recording, DataError, Dataset, TrainConfig, TrainError};
+use iart_data::dataset::check_recording;
+use iart_data::recording;
+use iart_data::recording::{Recording, RecordingError, Row, Sidecar};
+use iart_model as model;
+use iart_model::{Backend, ModelError};
+use iart_train as train;
+use iart_train::{DataError, Dataset, TrainConfig, TrainError};
 
 /// Default β (the paper).
 pub const DEFAULT_BETA: f32 = 20.0;
@@ -284,7 +288,7 @@ pub fn gather(
             "--reaction-s {reaction_s} must be finite and >= 0"
         )));
     }
-    crate::server::session::validate_patient(patient).map_err(DaggerError::Config)?;
+    iart_data::layout::validate_patient(patient).map_err(DaggerError::Config)?;
     let paths = patient_recordings(data_dir, patient)?;
     if paths.is_empty() {
         return Err(DaggerError::NoRecordings {
@@ -441,13 +445,13 @@ pub struct RetrainOutcome {
 }
 
 /// The model a warm start begins from: the one the server serves the patient
-/// ([`crate::server::models::resolve`]: their current model, else the models directory's default, else
+/// ([`iart_data::layout::resolve`]: their current model, else the models directory's default, else
 /// the default built into the binary). Returns its weights, metadata and name (the new model's `parent`).
 pub fn warm_start_base(
     models_dir: &Path,
     patient: &str,
 ) -> Result<(model::LstmWeights, model::ModelMeta, String), DaggerError> {
-    use crate::server::models::{resolve, EMBEDDED_DEFAULT};
+    use iart_data::layout::{resolve, EMBEDDED_DEFAULT};
     let r = resolve(models_dir, patient, "")
         .map_err(|m| DaggerError::Config(format!("--warm-start: {m}")))?;
     let read = if r.embedded {
@@ -514,7 +518,7 @@ pub fn retrain(cfg: &RetrainConfig) -> Result<RetrainOutcome, DaggerError> {
         "recordings": g.used.iter().map(|u| json!({"path": u.path, "mode": u.mode, "sha256": u.sha256})).collect::<Vec<_>>(),
     });
     let entry = reg.add(&outcome.weights, &meta, "retrain", parent.clone(), info)?;
-    let policy = model::load_policy(&reg.path_of(&entry.file), Backend::Tract)?;
+    let policy = iart_infer::load_policy(&reg.path_of(&entry.file), Backend::Tract)?;
     let p = policy.predict(&g.ds.windows)?;
     let thr = policy.meta().threshold;
     let labels: Vec<bool> = g.ds.targets.iter().map(|&y| y > 0.5).collect();

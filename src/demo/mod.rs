@@ -192,10 +192,7 @@ pub fn model_location(model: &Path, is_default: bool) -> anyhow::Result<(PathBuf
                 .parent()
                 .filter(|d| !d.as_os_str().is_empty())
                 .unwrap_or(Path::new("."));
-            return Ok((
-                dir.to_path_buf(),
-                crate::server::models::DEFAULT_MODEL.into(),
-            ));
+            return Ok((dir.to_path_buf(), iart_data::layout::DEFAULT_MODEL.into()));
         }
         bail!(
             "--model {}: no such model file (the demo never invents weights)",
@@ -478,7 +475,7 @@ pub struct LocalServer {
     /// Its address.
     pub addr: String,
     stop: oneshot::Sender<()>,
-    task: tokio::task::JoinHandle<anyhow::Result<()>>,
+    task: tokio::task::JoinHandle<Result<(), iart_server::ServerError>>,
 }
 
 impl LocalServer {
@@ -491,13 +488,13 @@ impl LocalServer {
             .local_addr()
             .context("assist server address")?
             .to_string();
-        let cfg = crate::server::ServerConfig {
+        let cfg = iart_server::ServerConfig {
             models_dir: models_dir.to_path_buf(),
             data_dir: data_dir.to_path_buf(),
-            ..crate::server::ServerConfig::default()
+            ..iart_server::ServerConfig::default()
         };
         let (stop, stopped) = oneshot::channel::<()>();
-        let task = tokio::spawn(crate::server::run(listener, cfg, async move {
+        let task = tokio::spawn(iart_server::run(listener, cfg, async move {
             let _ = stopped.await;
         }));
         Ok(LocalServer { addr, stop, task })

@@ -1,7 +1,7 @@
 //! The demo's path figure (`path.png`), in the manner of the paper's Fig. 6: the cursor's path in two
 //! projections (x–y and x–z, device frame, mm) over the reference curve, with the stretches where the
 //! robot assisted drawn in a different colour (and the return to the start in grey). Text uses the font
-//! of the trainer's loss plot ([`crate::train::plot::FONT_PATH`]); without it the figure is drawn unlabelled.
+//! of the trainer's loss plot ([`crate::plot::FONT_PATH`]); without it the figure is drawn unlabelled.
 
 use std::path::Path;
 
@@ -92,7 +92,7 @@ pub fn write_path_png(
         reference,
         samples,
         title,
-        crate::train::plot::font_available(),
+        crate::plot::font_available(),
     )
 }
 
@@ -248,7 +248,7 @@ mod tests {
                 &reference,
                 &samples,
                 "demo",
-                text && crate::train::plot::font_available(),
+                text && crate::plot::font_available(),
             )
             .unwrap();
             let b = std::fs::read(&p).unwrap();

@@ -9,8 +9,8 @@
 
 use serde::Serialize;
 
-use crate::model::{N_FEATURES, RC_INDEX};
-use crate::train::Normalizer;
+use iart_model::{N_FEATURES, RC_INDEX};
+use iart_train::Normalizer;
 
 pub use iart_core::features::E_INDEX;
 
@@ -380,7 +380,7 @@ mod tests {
             .map(|k| sample((k * 37 % 11) as f32, (k % 20) as f32))
             .collect();
         let labels: Vec<bool> = samples.iter().map(|s| s[5] > 9.5).collect();
-        let mut ds = crate::train::Dataset::new(1);
+        let mut ds = iart_train::Dataset::new(1);
         ds.windows = samples.iter().flat_map(|s| s.to_vec()).collect();
         ds.targets = labels.iter().map(|&l| f32::from(u8::from(l))).collect();
         ds.weights = vec![1.0; labels.len()];

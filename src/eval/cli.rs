@@ -10,8 +10,8 @@ use clap::{Args, Subcommand};
 use super::experiment::{self, ImitationConfig};
 use super::plot::{write_timeline_png, Timeline};
 use super::{evaluate, table, Baselines, EvalSet};
-use crate::model::{self, Backend};
-use crate::train::TrainConfig;
+use iart_model::Backend;
+use iart_train::TrainConfig;
 
 /// Flags of `iart eval`.
 #[derive(Args, Debug, Clone)]
@@ -41,7 +41,7 @@ pub struct EvalArgs {
 
 /// `iart eval`.
 pub fn run_eval(args: EvalArgs) -> anyhow::Result<()> {
-    let policy = model::load_policy(&args.model, args.backend)?;
+    let policy = iart_infer::load_policy(&args.model, args.backend)?;
     let window = policy.meta().window;
     let set = EvalSet::load(&args.recordings, window)?;
     if set.is_empty() {
@@ -144,7 +144,7 @@ pub struct ImitationArgs {
     pub out: PathBuf,
     /// Training preset (as `iart train --preset`): `generalise` (the default) or `paper`.
     #[arg(long, value_enum, default_value = "generalise")]
-    pub preset: crate::train::Preset,
+    pub preset: iart_train::Preset,
     /// Training epochs (default: the preset's; the paper: 400).
     #[arg(long)]
     pub epochs: Option<usize>,

@@ -23,10 +23,12 @@ use serde::Serialize;
 use super::metrics::{fmt_pct, Confusion, Metrics, Spread};
 use super::plot::{write_timeline_png, Timeline};
 use super::{evaluate, Baselines, EvalSet};
-use crate::model::{self, Backend};
-use crate::recording::Row;
 use crate::sim_cli::{self, CurveSpec, SimSpec};
-use crate::train::{self, DataError, TrainConfig};
+use iart_data::recording::Row;
+use iart_model as model;
+use iart_model::Backend;
+use iart_train as train;
+use iart_train::{DataError, TrainConfig};
 
 /// Curves of the experiment, in the order subjects use them.
 pub const CURVES: [&str; 9] = [
@@ -292,9 +294,9 @@ fn run_subject(
     let model_path = dir.join("model.onnx");
     model::write_onnx(&model_path, &outcome.weights, &outcome.meta)?;
     if cfg.plots {
-        train::plot::write_loss_png(&dir.join("loss.png"), &outcome.losses, &outcome.val_losses)?;
+        crate::plot::write_loss_png(&dir.join("loss.png"), &outcome.losses, &outcome.val_losses)?;
     }
-    let policy = model::load_policy(&model_path, Backend::Tract)?;
+    let policy = iart_infer::load_policy(&model_path, Backend::Tract)?;
 
     let train_set = EvalSet::load(std::slice::from_ref(&demo_path), window)?;
     let test_set = EvalSet::load(std::slice::from_ref(&test_path), window)?;

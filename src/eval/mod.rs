@@ -1,5 +1,5 @@
 //! Offline evaluation: how well a model imitates the therapist on recordings it has not seen. The
-//! recordings are windowed exactly as the trainer windows them ([`crate::train::Dataset`]: `window`
+//! recordings are windowed exactly as the trainer windows them ([`iart_train::Dataset`]: `window`
 //! consecutive rows, labelled by the action at the last row), the model runs on them through its real
 //! inference backend (tract), and its decisions (`P > threshold`) are scored against the labels
 //! ([`metrics`]). Optional instantaneous [`baselines`] (an error threshold and a logistic regression on
@@ -22,9 +22,10 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::model::{ModelError, Policy, N_FEATURES};
-use crate::recording::{self, Recording, RecordingError};
-use crate::train::{DataError, Dataset, Normalizer};
+use iart_data::recording;
+use iart_data::recording::{Recording, RecordingError};
+use iart_model::{ModelError, Policy, N_FEATURES};
+use iart_train::{DataError, Dataset, Normalizer};
 
 pub use self::baselines::{Logistic, LogisticConfig, ThresholdRule, WindowLogistic};
 pub use self::metrics::{Confusion, Metrics, Spread};

@@ -44,7 +44,7 @@ fn concatenated_times(set: &EvalSet) -> Vec<f64> {
 
 /// Draws `tl` to a `width`-pixel-wide PNG at `path`.
 pub fn write_timeline_png(path: &Path, tl: &Timeline<'_>, width: u32) -> anyhow::Result<()> {
-    draw(path, tl, width, crate::train::plot::font_available())
+    draw(path, tl, width, crate::plot::font_available())
 }
 
 fn draw(path: &Path, tl: &Timeline<'_>, width: u32, text: bool) -> anyhow::Result<()> {
@@ -193,7 +193,7 @@ fn draw(path: &Path, tl: &Timeline<'_>, width: u32, text: bool) -> anyhow::Resul
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recording::{Recording, Row};
+    use iart_data::recording::{Recording, Row};
 
     fn set() -> EvalSet {
         let rec = |name: &str, t0: f64| Recording {

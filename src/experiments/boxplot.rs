@@ -19,7 +19,7 @@ pub fn write_boxplot_png(
     if groups.is_empty() {
         anyhow::bail!("cannot draw box plot {}: no groups", path.display());
     }
-    let text = crate::train::plot::font_available();
+    let text = crate::plot::font_available();
     let y_max = groups
         .iter()
         .map(|(_, b)| b.hi.max(b.mean))

@@ -16,8 +16,8 @@
 use iart_core::sim::{OverrideKey, World};
 use iart_core::LocalState;
 
-use crate::model::{ModelError, Policy};
-use crate::recording::Row;
+use iart_data::recording::Row;
+use iart_model::{ModelError, Policy};
 
 /// Who may overrule the model.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -59,12 +59,13 @@ use serde_json::json;
 use super::boxplot::write_boxplot_png;
 use super::closed_loop::{self, LoopMode};
 use crate::dagger::{self, RetrainConfig};
-use crate::model::{self, Backend};
-use crate::recording::{Row, Sidecar};
 use crate::registry::Registry;
 use crate::report::{welch_t, BoxStats, TTest};
 use crate::sim_cli::{self, CurveSpec, SimSpec};
-use crate::train::{self, TrainConfig};
+use iart_data::recording::{Row, Sidecar};
+use iart_model::Backend;
+use iart_train as train;
+use iart_train::TrainConfig;
 
 /// The paper's DAgger figures.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -413,7 +414,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
     )?;
     reg.promote(v1.version)?;
     let v1_path = reg.path_of(&v1.file);
-    let p1 = model::load_policy(&v1_path, Backend::Tract)?;
+    let p1 = iart_infer::load_policy(&v1_path, Backend::Tract)?;
 
     // 3–4. DAgger iterations: the current model assists, the patient overrides, `iart retrain`'s library
     // function (β) trains the next version from the demonstration plus every override so far.
@@ -426,7 +427,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
     };
     let (mut overrides, mut overrides_returning) = (0usize, 0usize);
     let mut rounds = Vec::new();
-    let mut current = model::load_policy(&v1_path, Backend::Tract)?;
+    let mut current = iart_infer::load_policy(&v1_path, Backend::Tract)?;
     let mut rt = None;
     let mut slowest_retrain = 0.0f64;
     let mut key = OverrideKey::new(rule);
@@ -504,7 +505,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
             "demo_windows": r.demo_windows, "override_windows": r.override_windows,
             "total_seconds": r.total_seconds, "train_seconds": r.train_seconds,
         }));
-        current = model::load_policy(&reg.path_of(&r.entry.file), Backend::Tract)?;
+        current = iart_infer::load_policy(&reg.path_of(&r.entry.file), Backend::Tract)?;
         slowest_retrain = slowest_retrain.max(r.total_seconds);
         rt = Some(r);
     }
@@ -606,7 +607,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
             )?;
             plots.push("e_assisted.png");
         }
-        train::plot::write_loss_png(&a.out.join("v1.loss.png"), &out.losses, &out.val_losses)?;
+        crate::plot::write_loss_png(&a.out.join("v1.loss.png"), &out.losses, &out.val_losses)?;
         plots.push("v1.loss.png");
     }
     write_outputs(&a.out, &report, &plots)?;

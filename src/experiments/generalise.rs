@@ -27,9 +27,12 @@ use iart_core::sim::{Subject, World, WorldConfig};
 
 use crate::eval::metrics::{fmt_pct, Metrics, Spread};
 use crate::eval::{evaluate, Baselines, EvalSet, Evaluation};
-use crate::model::{self, Backend};
-use crate::recording::{self, Recording, Row};
-use crate::train::{self, Dataset, TrainConfig};
+use iart_data::recording;
+use iart_data::recording::{Recording, Row};
+use iart_model as model;
+use iart_model::Backend;
+use iart_train as train;
+use iart_train::{Dataset, TrainConfig};
 
 /// Settings of the experiment.
 #[derive(Debug, Clone)]
@@ -197,7 +200,7 @@ fn train_and_score(
     let outcome = train::train(ds, cfg).context("training")?;
     let seconds = started.elapsed().as_secs_f64();
     model::write_onnx(path, &outcome.weights, &outcome.meta)?;
-    let policy = model::load_policy(path, Backend::Tract)?;
+    let policy = iart_infer::load_policy(path, Backend::Tract)?;
     let ev = evaluate(policy.as_ref(), test, baselines.map(|b| (b, "train")))?;
     Ok((ev, seconds))
 }

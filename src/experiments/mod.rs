@@ -21,7 +21,7 @@ use std::path::Path;
 use anyhow::Context;
 use serde::Serialize;
 
-use crate::recording::Row;
+use iart_data::recording::Row;
 
 /// `f(k)` at each off→on switch of `assist` while tracking (`k` the first assisted row of the switch).
 pub fn at_switch_on(rows: &[Row], assist: &[bool], f: impl Fn(usize) -> f64) -> Vec<f64> {

@@ -35,11 +35,13 @@ use super::closed_loop::{self, LoopMode};
 use super::dagger::e_at_switch_on;
 use super::{at_switch_on, fmt_p, write_outputs};
 use crate::eval::metrics::{fmt_pct, Metrics};
-use crate::model::{self, Backend};
-use crate::recording::Row;
 use crate::report::{welch_t, BoxStats, TTest};
 use crate::sim_cli::{self, CurveSpec, SimSpec};
-use crate::train::{self, TrainConfig};
+use iart_data::recording::Row;
+use iart_model as model;
+use iart_model::Backend;
+use iart_train as train;
+use iart_train::TrainConfig;
 
 /// The paper's finding for this case (box plots only, no figures).
 pub const PAPER_FINDING: &str =
@@ -257,7 +259,7 @@ pub fn run(a: &SpecialArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<Special
     ));
     let model_path = a.out.join("model.onnx");
     model::write_onnx(&model_path, &out.weights, &out.meta)?;
-    let policy = model::load_policy(&model_path, Backend::Tract)?;
+    let policy = iart_infer::load_policy(&model_path, Backend::Tract)?;
 
     // 3. The same fresh test session three ways: on-stop therapist, the model, the history therapist.
     let test_seed = a.seed.wrapping_mul(1000) + 1;
@@ -395,7 +397,7 @@ pub fn run(a: &SpecialArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<Special
             )?;
             plots.push("v1s_switch_on.png");
         }
-        train::plot::write_loss_png(&a.out.join("loss.png"), &out.losses, &out.val_losses)?;
+        crate::plot::write_loss_png(&a.out.join("loss.png"), &out.losses, &out.val_losses)?;
         plots.push("loss.png");
     }
     write_outputs(&a.out, &report, &markdown(&report, &plots))?;

@@ -9,8 +9,9 @@ use clap::{Args, Subcommand, ValueEnum};
 use iart_protocol::Mode;
 
 use super::load::{load, LoadOptions};
-use super::model_util::{register_random_model, write_random_model};
+use super::model_util::register_random_model;
 use super::replay::{replay_file, ReplayOptions, Speed};
+use iart_model::write_random_model;
 
 /// Session mode on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -143,7 +144,7 @@ pub struct MakeModelsArgs {
     #[arg(long, default_value_t = 5)]
     pub members: usize,
     /// Window length in samples (default: `iart train`'s).
-    #[arg(long, default_value_t = crate::train::TrainConfig::generalising().window)]
+    #[arg(long, default_value_t = iart_train::TrainConfig::generalising().window)]
     pub window: usize,
     /// Patient i's weights use seed `seed + i`.
     #[arg(long, default_value_t = 1)]

@@ -630,7 +630,7 @@ mod tests {
         for k in 0..2000 {
             let s = synthetic_state(3, k, 30.0);
             assert!(
-                crate::server::session::validate_values(&s).is_ok(),
+                iart_server::session::validate_values(&s).is_ok(),
                 "{k}: {s:?}"
             );
         }

@@ -19,7 +19,7 @@ use iart_protocol::{ByeAck, ErrorMsg, Message, Mode, State, Welcome};
 use tokio::time::Instant;
 
 use super::client::{hello, Client};
-use crate::recording::{read_file, write_file, Row};
+use iart_data::recording::{read_file, write_file, Row};
 
 /// Replay pacing.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 
 use super::{Entry, Registry};
-use crate::model;
+use iart_model as model;
 
 /// Flags of `iart models`.
 #[derive(Args, Debug, Clone)]

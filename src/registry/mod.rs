@@ -28,8 +28,10 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use serde::{Deserialize, Serialize};
 use sha2::Digest;
 
-use crate::model::{self, Backend, LstmWeights, ModelMeta};
-use crate::server::models::CURRENT_FILE;
+use iart_model::{Backend, LstmWeights, ModelMeta};
+
+use iart_data::layout::{atomic_write, read_current, sync_dir, CurrentError, CURRENT_FILE};
+use iart_model as model;
 
 /// The manifest's file name inside `models/<patient>/`.
 pub const MANIFEST_FILE: &str = "manifest.json";
@@ -96,6 +98,9 @@ pub enum RegistryError {
     /// The model could not be serialised.
     #[error(transparent)]
     Model(Box<model::ModelError>),
+    /// The patient's `current` file cannot be read or names no model file.
+    #[error(transparent)]
+    Current(#[from] CurrentError),
 }
 
 /// One registered model.
@@ -164,44 +169,10 @@ fn sha256_hex(bytes: &[u8]) -> String {
     hex::encode(sha2::Sha256::digest(bytes))
 }
 
-/// Fsyncs a directory so a rename inside it is durable.
-pub fn sync_dir(dir: &Path) -> std::io::Result<()> {
-    std::fs::File::open(dir)?.sync_all()
-}
-
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename, fsync dir.
-pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<(), RegistryError> {
-    let io = |source| RegistryError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        drop(f);
-        std::fs::rename(&tmp, path)?;
-        sync_dir(dir)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
-}
-
 impl Registry {
     /// The registry of `patient` under `models_dir` (nothing is created until a model is added).
     pub fn open(models_dir: &Path, patient: &str) -> Result<Self, RegistryError> {
-        crate::server::session::validate_patient(patient).map_err(RegistryError::Patient)?;
+        iart_data::layout::validate_patient(patient).map_err(RegistryError::Patient)?;
         Ok(Registry {
             dir: models_dir.join(patient),
             patient: patient.to_string(),
@@ -276,21 +247,13 @@ impl Registry {
             message: e.to_string(),
         })?;
         text.push('\n');
-        atomic_write(&self.manifest_path(), text.as_bytes())
+        let path = self.manifest_path();
+        atomic_write(&path, text.as_bytes()).map_err(|source| RegistryError::Io { path, source })
     }
 
     /// The file named by `current`, if there is one.
     pub fn current(&self) -> Result<Option<String>, RegistryError> {
-        let path = self.dir.join(CURRENT_FILE);
-        match std::fs::read_to_string(&path) {
-            Ok(t) => Ok(t
-                .lines()
-                .next()
-                .map(|l| l.trim().to_string())
-                .filter(|l| !l.is_empty())),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(source) => Err(RegistryError::Io { path, source }),
-        }
+        Ok(read_current(&self.dir)?)
     }
 
     /// The path of a registered file.
@@ -383,7 +346,7 @@ impl Registry {
                 source,
             })
         })?;
-        model::load_policy(&path, Backend::Tract).map_err(|source| {
+        iart_infer::load_policy(&path, Backend::Tract).map_err(|source| {
             cleanup(RegistryError::Load {
                 path: path.clone(),
                 action: "registered",
@@ -428,7 +391,7 @@ impl Registry {
                 found,
             });
         }
-        model::load_policy(&path, Backend::Tract).map_err(|source| RegistryError::Load {
+        iart_infer::load_policy(&path, Backend::Tract).map_err(|source| RegistryError::Load {
             path: path.clone(),
             action: "promoted",
             source: Box::new(source),
@@ -441,10 +404,9 @@ impl Registry {
             at_unix: now_unix(),
         });
         self.save(manifest)?;
-        atomic_write(
-            &self.dir.join(CURRENT_FILE),
-            format!("{}\n", entry.file).as_bytes(),
-        )
+        let path = self.dir.join(CURRENT_FILE);
+        atomic_write(&path, format!("{}\n", entry.file).as_bytes())
+            .map_err(|source| RegistryError::Io { path, source })
     }
 
     /// Makes `version` the current model (after checking that its file loads and is unchanged).

@@ -7,7 +7,8 @@ use anyhow::{bail, Context};
 use clap::Args;
 
 use super::{build, markdown, table, write_timeline, ReportError};
-use crate::recording::{self, Recording, Sidecar};
+use iart_data::recording;
+use iart_data::recording::{Recording, Sidecar};
 
 /// Flags of `iart report`.
 #[derive(Args, Debug, Clone)]
@@ -38,7 +39,7 @@ pub fn sessions(args: &ReportArgs) -> anyhow::Result<Vec<(Recording, Option<Side
         out.push((recording::read_file(p)?, recording::read_sidecar(p)?));
     }
     if let Some(patient) = &args.patient {
-        crate::server::session::validate_patient(patient)
+        iart_data::layout::validate_patient(patient)
             .map_err(|e| anyhow::anyhow!("--patient: {e}"))?;
         for p in crate::dagger::patient_recordings(&args.data, patient)? {
             let side = recording::read_sidecar(&p)?;

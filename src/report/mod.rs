@@ -23,7 +23,7 @@ use serde::Serialize;
 
 use crate::eval::plot::{write_timeline_png, Timeline};
 use crate::eval::{Confusion, EvalSet, Metrics};
-use crate::recording::{Recording, Sidecar};
+use iart_data::recording::{Recording, Sidecar};
 
 pub use self::stats::{paired_t, welch_t, BoxStats, TTest};
 

@@ -218,7 +218,7 @@ pub fn run_simulate(args: SimulateArgs) -> anyhow::Result<()> {
 /// `iart simulate --model`: the model decides, the therapist labels in shadow (see the flag's doc).
 fn simulate_closed_loop(sim: &SimSpec, model: &Path, args: &SimulateArgs) -> anyhow::Result<()> {
     use crate::experiments::closed_loop::{self, LoopMode};
-    let policy = crate::model::load_policy(model, crate::model::Backend::Native)
+    let policy = iart_infer::load_policy(model, iart_model::Backend::Native)
         .with_context(|| format!("loading --model {}", model.display()))?;
     let mut world = super::world_of(sim, None)?;
     let run = closed_loop::run(policy.as_ref(), &mut world, sim.seconds, LoopMode::Assist)

@@ -25,11 +25,13 @@ use iart_core::sim::{
 };
 use serde_json::{json, Map, Value};
 
-use crate::recording::{self, Row, Sidecar};
+use iart_data::recording::{Row, Sidecar};
+
+use iart_data::recording;
 
 /// Simulator identification written into every sidecar (`extra.simulator`).
 pub const SIMULATOR_VERSION: &str = concat!("iart-core/", env!("CARGO_PKG_VERSION"), " world-v1");
-pub use crate::train::data::SOURCE_THERAPIST;
+pub use iart_data::dataset::SOURCE_THERAPIST;
 
 /// Where a reference curve comes from.
 #[derive(Debug, Clone, PartialEq)]

@@ -5,12 +5,13 @@
 use std::path::{Path, PathBuf};
 
 use iart::experiments::closed_loop::{self, LoopMode};
-use iart::model::{self, Backend};
-use iart::recording::{Row, Sidecar};
 use iart::registry::Registry;
 use iart::sim_cli::{self, CurveSpec, SimSpec};
-use iart::train::{self, TrainConfig};
 use iart_core::sim::{therapist_by_name, OverrideKey, OverrideRule, Subject, World, WorldConfig};
+use iart_data::recording::{Row, Sidecar};
+use iart_model::Backend;
+use iart_train as train;
+use iart_train::TrainConfig;
 
 /// A tiny, fast trainer setting.
 pub fn tiny(epochs: usize) -> TrainConfig {
@@ -74,7 +75,7 @@ pub fn write_demo(data: &Path, patient: &str, name: &str, seconds: f64, seed: u6
 pub fn register_model(models: &Path, patient: &str, rows: &[Row], epochs: usize) -> PathBuf {
     let mut ds = train::Dataset::new(30);
     ds.push_recording(
-        &iart::recording::Recording {
+        &iart_data::recording::Recording {
             path: "mem.csv".into(),
             rows: rows.to_vec(),
             torn_tail: false,
@@ -113,7 +114,7 @@ pub fn world(seed: u64) -> World {
 
 /// A closed-loop session with the model at `model_path` (dagger: with the override rule).
 pub fn closed_loop_rows(model_path: &Path, seconds: f64, seed: u64, dagger: bool) -> Vec<Row> {
-    let p = model::load_policy(model_path, Backend::Tract).unwrap();
+    let p = iart_infer::load_policy(model_path, Backend::Tract).unwrap();
     let mode = if dagger {
         LoopMode::Dagger(OverrideKey::new(OverrideRule::default()))
     } else {

@@ -6,8 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use iart::model::{write_onnx, LstmWeights, ModelMeta};
-use iart::recording::{write_file, Row};
+use iart_data::recording::{write_file, Row};
+use iart_model::{write_onnx, LstmWeights, ModelMeta};
 
 /// Runs the real binary.
 pub fn iart(args: &[&str]) -> Output {

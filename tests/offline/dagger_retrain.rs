@@ -7,9 +7,10 @@ use std::path::Path;
 
 use dagger_util::*;
 use iart::dagger::{self, DaggerError, RetrainConfig};
-use iart::model::{self, Backend};
-use iart::recording::Row;
 use iart::registry::Registry;
+use iart_data::recording::Row;
+use iart_model as model;
+use iart_model::Backend;
 
 fn cfg(root: &Path, warm: bool, beta: f32, epochs: usize) -> RetrainConfig {
     RetrainConfig {
@@ -108,7 +109,7 @@ fn retrain_warm_starts_adds_beta_weighted_override_windows_and_promotes() {
         (m1.mean, m1.std, m1.rc_max),
         (meta.mean, meta.std, meta.rc_max)
     );
-    assert!(model::load_policy(&reg.path_of("v2.onnx"), Backend::Tract).is_ok());
+    assert!(iart_infer::load_policy(&reg.path_of("v2.onnx"), Backend::Tract).is_ok());
 }
 
 /// Constant features make the network's best answer a constant: the weighted mean of the targets. With 171
@@ -152,7 +153,8 @@ fn beta_reaches_the_loss_as_a_linear_sample_weight() {
 
         let out = dagger::retrain(&c).unwrap();
         assert_eq!((out.demo_windows, out.override_windows), (171, 20));
-        let p = model::load_policy(&dir.path().join("models/p1/v1.onnx"), Backend::Tract).unwrap();
+        let p =
+            iart_infer::load_policy(&dir.path().join("models/p1/v1.onnx"), Backend::Tract).unwrap();
         let window: Vec<f32> = (0..30).flat_map(|k| row(k, 1, 2).features).collect();
         results.push(p.predict(&window).unwrap()[0]);
     }
@@ -262,18 +264,18 @@ fn a_warm_start_without_any_model_file_begins_from_the_built_in_default() {
     let empty = tempfile::tempdir().unwrap();
     let mut c = cfg(fresh.path(), true, 20.0, 1);
     c.models_dir = empty.path().to_path_buf();
-    let built_in = iart::model::read_weights_bytes(
+    let built_in = iart_model::read_weights_bytes(
         std::path::Path::new("built-in"),
-        iart::server::models::EMBEDDED_DEFAULT,
+        iart_data::layout::EMBEDDED_DEFAULT,
     )
     .unwrap()
     .1;
     let out = dagger::retrain(&c).unwrap();
     assert_eq!(
         out.parent.as_deref(),
-        Some(iart::server::models::EMBEDDED_DEFAULT_NAME)
+        Some(iart_data::layout::EMBEDDED_DEFAULT_NAME)
     );
-    let meta = iart::model::read_meta(&empty.path().join("p1").join(&out.entry.file)).unwrap();
+    let meta = iart_model::read_meta(&empty.path().join("p1").join(&out.entry.file)).unwrap();
     assert_eq!(
         meta.window, built_in.window,
         "the built-in default's window"

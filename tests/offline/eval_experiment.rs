@@ -73,7 +73,7 @@ fn tiny_imitation_experiment_writes_the_report() {
         ] {
             assert!(dir.join(f).is_file(), "{} missing", dir.join(f).display());
         }
-        let meta = iart::model::read_meta(&dir.join("model.onnx")).unwrap();
+        let meta = iart_model::read_meta(&dir.join("model.onnx")).unwrap();
         // The default preset's committee: one 4-unit member per fold of the demonstration's trials.
         let members = meta.provenance["members"].as_u64().unwrap() as usize;
         assert!((1..=5).contains(&members), "{members}");

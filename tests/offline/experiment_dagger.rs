@@ -15,7 +15,7 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
         demo_seconds: 20.0,
         dagger_seconds: 12.0,
         test_seconds: 30.0,
-        preset: iart::train::Preset::Generalise,
+        preset: iart_train::Preset::Generalise,
         epochs: Some(20),
         retrain_epochs: Some(3),
         warm_start: false,
@@ -51,7 +51,7 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
         "v1, then one version per DAgger iteration, the last promoted"
     );
     // Each retrain trains the preset's committee afresh on the demonstration and every override so far.
-    let (_, meta) = iart::model::read_weights(&out.join("models/sim-dagger/v3.onnx")).unwrap();
+    let (_, meta) = iart_model::read_weights(&out.join("models/sim-dagger/v3.onnx")).unwrap();
     assert!(
         meta.provenance["members"].as_u64().unwrap() > 1,
         "{:?}",
@@ -104,7 +104,7 @@ fn dagger_experiment_writes_its_figures_registry_and_report() {
 #[test]
 fn episode_means_count_each_assistance_episode_once_over_its_tracking_rows() {
     use iart::experiments::dagger::e_episode_mean;
-    use iart::recording::Row;
+    use iart_data::recording::Row;
     let row = |e: f32, track: bool| Row {
         seq: 0,
         t: 0.0,

@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use iart::recording::{read_file, Row};
+use iart_data::recording::{read_file, Row};
 
 fn iart(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_iart"))

@@ -6,9 +6,10 @@
 
 use std::path::PathBuf;
 
-use iart::model::{
-    load_ort_policy, load_policy, reference_forward, synthetic_meta, synthetic_windows, write_onnx,
-    Backend, LstmWeights, ORT_DYLIB_ENV,
+use iart_infer::{load_ort_policy, load_policy, ORT_DYLIB_ENV};
+
+use iart_model::{
+    reference_forward, synthetic_meta, synthetic_windows, write_onnx, Backend, LstmWeights,
 };
 
 fn dylib() -> PathBuf {

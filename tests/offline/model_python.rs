@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use iart::model::{
+use iart_model::{
     reference_forward, synthetic_meta, synthetic_windows, write_onnx, LstmWeights, FORMAT, OPSET,
 };
 

@@ -6,7 +6,7 @@ use crate::dagger_util;
 use dagger_util::*;
 use iart::registry::{Registry, RegistryError};
 
-fn setup() -> (tempfile::TempDir, Registry, Vec<iart::recording::Row>) {
+fn setup() -> (tempfile::TempDir, Registry, Vec<iart_data::recording::Row>) {
     let dir = tempfile::tempdir().unwrap();
     let rows = iart::sim_cli::simulate_rows(&spec(12.0, 1)).unwrap();
     let reg = Registry::open(&dir.path().join("models"), "p1").unwrap();
@@ -25,9 +25,7 @@ fn versions_are_numbered_and_current_is_what_the_server_resolves() {
     register_model(&models, "p1", &rows, 2);
     assert_eq!(current_text(&reg), "v2.onnx\n");
     assert_eq!(
-        iart::server::models::resolve(&models, "p1", "")
-            .unwrap()
-            .name,
+        iart_data::layout::resolve(&models, "p1", "").unwrap().name,
         "p1/v2.onnx"
     );
     let m = reg.manifest().unwrap();
@@ -41,9 +39,7 @@ fn versions_are_numbered_and_current_is_what_the_server_resolves() {
     let back = reg.rollback().unwrap();
     assert_eq!(back.file, "v1.onnx");
     assert_eq!(
-        iart::server::models::resolve(&models, "p1", "")
-            .unwrap()
-            .name,
+        iart_data::layout::resolve(&models, "p1", "").unwrap().name,
         "p1/v1.onnx"
     );
     assert!(
@@ -156,7 +152,7 @@ fn models_cli_lists_shows_promotes_and_rolls_back() {
 
 #[test]
 fn concurrent_registrations_and_promotions_all_land() {
-    use iart::harness::model_util::{random_meta, random_weights};
+    use iart_model::{random_meta, random_weights};
     let dir = tempfile::tempdir().unwrap();
     let models = dir.path().join("models");
     let n = 6usize;

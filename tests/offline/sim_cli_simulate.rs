@@ -4,7 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use iart::recording::{self, Sidecar, COLUMNS};
+use iart_data::recording::{Sidecar, COLUMNS};
+
+use iart_data::recording;
 
 fn iart(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_iart"))
@@ -338,7 +340,7 @@ fn bad_input_names_the_problem_and_writes_nothing() {
 fn a_model_in_the_loop_decides_and_the_therapist_labels_in_shadow() {
     let dir = tempfile::tempdir().unwrap();
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.onnx");
-    let meta = iart::model::read_meta(&model).unwrap();
+    let meta = iart_model::read_meta(&model).unwrap();
     let flags = [
         "--curve",
         "helix",
@@ -389,7 +391,7 @@ fn a_model_in_the_loop_decides_and_the_therapist_labels_in_shadow() {
         }
     }
     // The therapist's shadow key is what such a recording teaches.
-    let ds = iart::train::load_files(std::slice::from_ref(&a), meta.window).unwrap();
+    let ds = iart_train::load_files(std::slice::from_ref(&a), meta.window).unwrap();
     let labels: Vec<f32> = rows[meta.window - 1..]
         .iter()
         .map(|r| f32::from(u8::from(r.label == 2)))

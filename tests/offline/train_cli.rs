@@ -4,8 +4,10 @@
 
 use std::path::{Path, PathBuf};
 
-use iart::recording::{self, Row};
-use iart::train::cli::{run_train, TrainArgs};
+use iart_data::recording::Row;
+
+use iart::cli::train::{run_train, TrainArgs};
+use iart_data::recording;
 
 /// A demonstrate-style recording: the therapist's key is on while |e| is large.
 fn rows(n: usize, seed: u32) -> Vec<Row> {
@@ -109,7 +111,7 @@ fn trains_and_writes_model_loss_curve_and_provenance() {
     );
     let png = std::fs::read(dir.path().join("model.loss.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
-    let meta = iart::model::read_meta(&out).unwrap();
+    let meta = iart_model::read_meta(&out).unwrap();
     // Two recordings of one tracking stretch each: two trials, so a committee of two 4-unit members.
     assert_eq!((meta.window, meta.hidden), (5, 8));
     assert_eq!(meta.provenance["members"], 2u64);
@@ -236,7 +238,7 @@ fn a_committee_reports_a_cross_validated_estimate_beside_the_baselines_in_its_me
     recording::write_file(&a, &trial_rows(600, 1)).unwrap();
     let out = dir.path().join("model.onnx");
     run_train(args(&[a], &out, &["--members", "3", "--threads", "1"])).unwrap();
-    let meta = iart::model::read_meta(&out).unwrap();
+    let meta = iart_model::read_meta(&out).unwrap();
     assert_eq!(
         meta.hidden,
         3 * 4,
@@ -270,7 +272,7 @@ fn too_few_assisted_episodes_are_warned_about_in_plain_words() {
     recording::write_file(&a, &r).unwrap();
     let out = dir.path().join("model.onnx");
     run_train(args(&[a], &out, &["--members", "2", "--threads", "1"])).unwrap();
-    let meta = iart::model::read_meta(&out).unwrap();
+    let meta = iart_model::read_meta(&out).unwrap();
     let warnings = meta.provenance["cv_estimate"]["warnings"].to_string();
     assert!(
         warnings.contains("only 2 assisted episode(s)"),

@@ -2,9 +2,11 @@
 //! on raw windows (including `rc = +inf`, which the graph clamps) matches the trainer's own forward pass
 //! within 1e-5.
 
-use iart::model::{load_policy, write_onnx, Backend};
-use iart::recording::{Recording, Row};
-use iart::train::{predict, train, Dataset, Normalizer, TrainConfig};
+use iart_infer::load_policy;
+
+use iart_data::recording::{Recording, Row};
+use iart_model::{write_onnx, Backend};
+use iart_train::{predict, train, Dataset, Normalizer, TrainConfig};
 
 fn dataset() -> Dataset {
     let rows: Vec<Row> = (0..300)

@@ -7,8 +7,8 @@ use std::process::Command;
 
 use clap::Parser;
 use iart::demo::{run, DemoArgs, DemoReport};
-use iart::harness::model_util::write_random_model;
-use iart::recording::{read_file, Row};
+use iart_data::recording::{read_file, Row};
+use iart_model::write_random_model;
 
 #[derive(Parser)]
 struct Wrapper {
@@ -236,13 +236,13 @@ async fn demo_drives_external_server_and_bridge() {
 
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let server_addr = listener.local_addr().unwrap().to_string();
-    let cfg = iart::server::ServerConfig {
+    let cfg = iart_server::ServerConfig {
         models_dir: model.parent().unwrap().to_path_buf(),
         data_dir: data.clone(),
         ..Default::default()
     };
     let (stop_server, server_stopped) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(iart::server::run(listener, cfg, async move {
+    let server = tokio::spawn(iart_server::run(listener, cfg, async move {
         let _ = server_stopped.await;
     }));
 
@@ -337,9 +337,9 @@ fn the_demo_runs_from_a_folder_without_models_on_the_built_in_default() {
     );
     assert!(outcome.status.success(), "{stderr}");
     assert!(stderr.contains("built into this binary"), "{stderr}");
-    let shipped = iart::model::load_policy(
+    let shipped = iart_infer::load_policy(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.onnx"),
-        iart::model::Backend::Tract,
+        iart_model::Backend::Tract,
     )
     .unwrap();
     assert!(

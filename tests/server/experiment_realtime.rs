@@ -7,8 +7,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use iart::harness::model_util::write_random_model;
-use iart::recording::read_file;
+use iart_data::recording::read_file;
+use iart_model::write_random_model;
 
 const SECONDS: f64 = 4.0;
 

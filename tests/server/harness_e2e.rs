@@ -6,7 +6,7 @@ use crate::server_util;
 use std::time::Duration;
 
 use iart::harness::{load, replay_file, LoadOptions, ReplayOptions, Speed};
-use iart::recording::{read_file, write_file, Row};
+use iart_data::recording::{read_file, write_file, Row};
 use iart_protocol::Mode;
 use server_util::*;
 

@@ -1,13 +1,13 @@
 //! A model file that is not a valid `iart-lstm-v1` model is refused by `read_meta`, `read_weights`
 //! and `load_policy`, and every message names the file and what is wrong. Bad files are made by
-//! writing a good one and mutating its protobuf with `iart::model::proto`.
+//! writing a good one and mutating its protobuf with `iart_model::proto`.
 
 use std::path::{Path, PathBuf};
 
-use iart::model::proto::{Dimension, ModelProto};
-use iart::model::{
-    keys, load_policy, onnx_bytes, read_meta, read_weights, synthetic_meta, Backend, LstmWeights,
-    ModelError,
+use iart_infer::load_policy;
+use iart_model::proto::{Dimension, ModelProto};
+use iart_model::{
+    keys, onnx_bytes, read_meta, read_weights, synthetic_meta, Backend, LstmWeights, ModelError,
 };
 use prost::Message;
 

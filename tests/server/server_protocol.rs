@@ -8,10 +8,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use iart::model::{load_policy, Backend, ModelError, ModelMeta, Policy};
-use iart::recording::{read_file, sidecar_path, Sidecar};
-use iart::server::models::{ModelCache, Resolved};
+use iart_infer::load_policy;
+
+use iart_data::layout::Resolved;
+use iart_data::recording::{read_file, sidecar_path, Sidecar};
+use iart_model::{Backend, ModelError, ModelMeta, Policy};
 use iart_protocol::{Message, Mode, State, Welcome, VERSION};
+use iart_server::models::ModelCache;
 use server_util::*;
 use tokio::io::AsyncWriteExt;
 
@@ -346,7 +349,7 @@ async fn error_3_unknown_or_unsafe_model_names() {
 
 #[tokio::test]
 async fn error_3_for_a_model_with_nan_weights_and_other_sessions_carry_on() {
-    use iart::model::proto::ModelProto;
+    use iart_model::proto::ModelProto;
     use prost::Message as _;
     let fx = fixture();
     let (_, _) = write_model(&fx.models.join("p1/v1.onnx"), 3, 40);
@@ -410,7 +413,7 @@ async fn model_selection_current_named_and_missing_default() {
     let sts = states(8, |_| 0);
     let replies = exchange(&mut c, &sts).await;
     let win = window_at(&sts, 7, &m2).unwrap();
-    let p = iart::model::reference_forward(&w2, &m2, &win);
+    let p = iart_model::reference_forward(&w2, &m2, &win);
     assert!(
         (decision(&replies[7]).p_assist - p).abs() < 1e-4,
         "p1's current model serves p1"
@@ -495,7 +498,7 @@ async fn error_4_token_mismatch() {
 
 #[tokio::test]
 async fn wrong_tokens_slow_down_the_next_hello_from_that_address() {
-    use iart::server::backoff::FIRST;
+    use iart_server::backoff::FIRST;
     let fx = fixture();
     let mut cfg = fx.config();
     cfg.token = Some("s3cret".into());
@@ -522,7 +525,7 @@ async fn wrong_tokens_slow_down_the_next_hello_from_that_address() {
         "{waited:?}"
     );
     // (That the right token clears the record, and that other addresses are not slowed, is pinned by
-    // `iart::server::backoff`'s unit tests, which need no clock.)
+    // `iart_server::backoff`'s unit tests, which need no clock.)
     srv.shutdown().await;
 }
 
@@ -870,7 +873,7 @@ async fn concurrent_sessions_are_batched_and_each_matches_the_reference() {
             let replies = exchange(&mut c, &sts).await;
             for (k, m) in replies.iter().enumerate() {
                 if let Some(w) = window_at(&sts, k, &meta) {
-                    let p = iart::model::reference_forward(&weights, &meta, &w);
+                    let p = iart_model::reference_forward(&weights, &meta, &w);
                     assert!(
                         (decision(m).p_assist - p).abs() < 1e-4,
                         "session {s} seq {k}"

@@ -3,7 +3,7 @@
 
 use crate::server_util;
 
-use iart::recording::{read_file, Sidecar};
+use iart_data::recording::{read_file, Sidecar};
 use iart_protocol::{Message, Mode};
 use server_util::*;
 
@@ -107,13 +107,13 @@ async fn a_session_killed_with_its_server_is_marked_crashed_at_the_next_start() 
     // The server writes buffered rows at least once a second.
     assert!(eventually(|| read_file(&csv).is_ok_and(|r| r.rows.len() == 12)).await);
     assert!(
-        iart::recording::recording_in_progress(&csv),
+        iart_data::recording::recording_in_progress(&csv),
         "a live session's CSV is held"
     );
     child.kill().unwrap();
     child.wait().unwrap();
     assert_eq!(sidecar_of(&csv).ended, "open", "nobody closed it");
-    assert!(!iart::recording::recording_in_progress(&csv));
+    assert!(!iart_data::recording::recording_in_progress(&csv));
 
     // The next server marks it crashed with the rows that reached the disk.
     let srv = start(fx.config()).await;
@@ -125,7 +125,7 @@ async fn a_session_killed_with_its_server_is_marked_crashed_at_the_next_start() 
     let (mut live, lw) = open(srv.addr, "p2", Mode::Demonstrate).await;
     assert_eq!(exchange(&mut live, &sts).await.len(), 12);
     let live_csv = fx.data.join(format!("p2/{}.csv", lw.session));
-    assert!(iart::server::storage::recover_crashed(&fx.data)
+    assert!(iart_server::storage::recover_crashed(&fx.data)
         .unwrap()
         .is_empty());
     assert_eq!(sidecar_of(&live_csv).ended, "open");

@@ -1,6 +1,6 @@
 //! Shared fixtures of the server and harness integration tests: a temp models/data tree with a real ONNX
-//! model written from seeded random weights (via `iart::model::write_onnx`), a server spawned on
-//! 127.0.0.1:0 with `iart::server::run`, and raw framed connections speaking the protocol codec.
+//! model written from seeded random weights (via `iart_model::write_onnx`), a server spawned on
+//! 127.0.0.1:0 with `iart_server::run`, and raw framed connections speaking the protocol codec.
 #![allow(dead_code)]
 
 use std::net::SocketAddr;
@@ -9,11 +9,11 @@ use std::time::Duration;
 
 use futures::{SinkExt, StreamExt};
 use iart::harness::load::synthetic_state;
-use iart::harness::model_util::{random_meta, random_weights};
-use iart::model::{reference_forward, write_onnx, LstmWeights, ModelMeta};
-use iart::server::models::ModelCache;
-use iart::server::{run_with_cache, ServerConfig};
+use iart_model::{random_meta, random_weights};
+use iart_model::{reference_forward, write_onnx, LstmWeights, ModelMeta};
 use iart_protocol::{ErrorMsg, Hello, IartCodec, Message, Mode, State, Welcome, VERSION};
+use iart_server::models::ModelCache;
+use iart_server::{run_with_cache, ServerConfig};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -110,7 +110,7 @@ impl Fixture {
 pub struct Running {
     pub addr: SocketAddr,
     stop: Option<oneshot::Sender<()>>,
-    join: JoinHandle<anyhow::Result<()>>,
+    join: JoinHandle<Result<(), iart_server::ServerError>>,
 }
 
 pub async fn start(config: ServerConfig) -> Running {

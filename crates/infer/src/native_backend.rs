@@ -1,0 +1,391 @@
+//! The native inference engine: the `iart-lstm-v1` graph (clamp `rc`, normalise, one LSTM layer, sigmoid
+//! read-out) computed directly from the ONNX file's own weights on the trainer's packed GEMM microkernels
+//! ([`iart_core::kernels`]: AVX-512, AVX2+FMA or portable, chosen at run time). Each time step is one
+//! product `[x_t, h_{t−1}] · [Wᵀ; Rᵀ]` over the whole batch against weights packed once at load, followed
+//! by the shared cell step, so a batch of one window costs 30 small products and nothing is allocated
+//! after the first call. Hidden units that the recurrent matrix keeps apart (the members of a committee
+//! folded into one graph) run as separate small LSTMs whose read-outs add into one logit, so the zero
+//! blocks of a block-diagonal `R` cost nothing. tract stays the reference: [`NativePolicy::checked`] scores synthetic windows on
+//! both engines and refuses the native one when they disagree by more than [`NATIVE_TOLERANCE`].
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use iart_core::kernels::{self, cell_forward, Kernel};
+
+use iart_model::{
+    self as model, policy_id, window_count, Backend, LstmWeights, ModelError, ModelMeta, Policy,
+};
+use iart_model::{N_FEATURES, RC_INDEX};
+
+/// Windows scored per pass; larger requests are cut into passes of this size.
+pub const NATIVE_CHUNK: usize = 64;
+/// Largest |Δp| against tract at which the native engine is accepted for a model.
+pub const NATIVE_TOLERANCE: f32 = 1e-4;
+/// Synthetic windows scored on both engines when a model is loaded.
+pub const CHECK_WINDOWS: usize = 128;
+
+/// A model on the native engine.
+pub struct NativePolicy {
+    path: PathBuf,
+    id: String,
+    meta: ModelMeta,
+    kernel: Kernel,
+    /// Independent groups of hidden units (one for a dense model; one per member for a committee).
+    blocks: Vec<Block>,
+    /// Largest block's hidden size.
+    widest: usize,
+    b_out: f32,
+    /// Per-feature upper clamp (`rc_max` for `rc`, `f32::MAX` elsewhere), mean and std.
+    clamp: [f32; N_FEATURES],
+    /// Buffers of finished passes, reused by the next (one per concurrent caller).
+    scratch: Mutex<Vec<Scratch>>,
+}
+
+impl std::fmt::Debug for NativePolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NativePolicy")
+            .field("path", &self.path)
+            .field("id", &self.id)
+            .field("kernel", &self.kernel)
+            .finish_non_exhaustive()
+    }
+}
+
+/// A group of hidden units whose recurrence never reads a unit outside the group: an LSTM of its own,
+/// whose read-out adds into the shared logit. A committee folded into one graph (block-diagonal `R`)
+/// splits into its members, so the engine does none of the zero blocks' arithmetic.
+struct Block {
+    /// Hidden size of the group.
+    h: usize,
+    /// `[Wᵀ; Rᵀ]` (`(7 + h) × 4h`) of the group, packed by [`kernels::pack_panels`].
+    packed: Vec<f32>,
+    /// `Wb + Rb` of the group (`4h`).
+    bias: Vec<f32>,
+    /// The group's read-out weights (`h`).
+    w_out: Vec<f32>,
+}
+
+/// The groups of hidden units that `R` connects (union-find over its non-zero entries), each sorted,
+/// in the order of their smallest unit.
+fn unit_groups(weights: &LstmWeights) -> Vec<Vec<usize>> {
+    fn root(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    let h = weights.hidden;
+    let mut parent: Vec<usize> = (0..h).collect();
+    for row in 0..4 * h {
+        let j = row % h;
+        for k in 0..h {
+            if weights.r[row * h + k] != 0.0 {
+                let (a, b) = (root(&mut parent, j), root(&mut parent, k));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut slot = vec![usize::MAX; h];
+    for j in 0..h {
+        let r = root(&mut parent, j);
+        if slot[r] == usize::MAX {
+            slot[r] = groups.len();
+            groups.push(Vec::new());
+        }
+        groups[slot[r]].push(j);
+    }
+    groups
+}
+
+impl Block {
+    fn new(weights: &LstmWeights, units: &[usize]) -> Self {
+        let (hh, ni, hb) = (weights.hidden, weights.input, units.len());
+        let (k, g4) = (ni + hb, 4 * hb);
+        // Column nn = g·h + a is gate g of local unit a, read from row g·H + units[a] of W, R and the
+        // biases: S[kk][nn] is W's column kk for kk < 7 and R's column units[kk − 7] after, so
+        // [x, h] · S is every gate of the group at once.
+        let mut stacked = vec![0.0f32; k * g4];
+        let mut bias = vec![0.0f32; g4];
+        for g in 0..4 {
+            for (a, &u) in units.iter().enumerate() {
+                let (nn, row) = (g * hb + a, g * hh + u);
+                for kk in 0..ni {
+                    stacked[kk * g4 + nn] = weights.w[row * ni + kk];
+                }
+                for (b, &v) in units.iter().enumerate() {
+                    stacked[(ni + b) * g4 + nn] = weights.r[row * hh + v];
+                }
+                bias[nn] = weights.b[row] + weights.b[4 * hh + row];
+            }
+        }
+        let mut packed = vec![0.0f32; kernels::packed_len(k, g4)];
+        kernels::pack_panels(&stacked, k, g4, g4, 1, &mut packed);
+        Block {
+            h: hb,
+            packed,
+            bias,
+            w_out: units.iter().map(|&u| weights.w_out[u]).collect(),
+        }
+    }
+}
+
+/// One pass's buffers for up to [`NATIVE_CHUNK`] windows.
+struct Scratch {
+    /// `[T, B, 7]`: the normalised samples.
+    xn: Vec<f32>,
+    /// `[B]`: the logit, summed over the blocks.
+    z: Vec<f32>,
+    /// `[B, 7 + h]`: this step's normalised sample, then the previous hidden state.
+    a: Vec<f32>,
+
+    /// `[B, 4H]` gate pre-activations, activated in place.
+    gates: Vec<f32>,
+    /// Cell states of the previous and the current step, `[B, H]` each.
+    cell: [Vec<f32>; 2],
+    /// tanh of the cell state `[B, H]` (the cell step writes it; inference does not need it).
+    tcell: Vec<f32>,
+    /// Hidden state `[B, H]`.
+    hid: Vec<f32>,
+}
+
+impl Scratch {
+    fn new(h: usize, window: usize) -> Self {
+        let b = NATIVE_CHUNK;
+        Scratch {
+            xn: vec![0.0; window * b * N_FEATURES],
+            z: vec![0.0; b],
+            a: vec![0.0; b * (N_FEATURES + h)],
+            gates: vec![0.0; b * 4 * h],
+            cell: [vec![0.0; b * h], vec![0.0; b * h]],
+            tcell: vec![0.0; b * h],
+            hid: vec![0.0; b * h],
+        }
+    }
+}
+
+/// How two engines agree on the same windows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Agreement {
+    /// Windows compared.
+    pub windows: usize,
+    /// Largest |p₁ − p₂|.
+    pub max_abs_diff: f32,
+    /// Windows on which the two decide differently at the model's threshold.
+    pub decision_flips: usize,
+}
+
+/// Scores `windows` on both policies and compares them (`reference` decides what a flip is).
+pub fn agreement(
+    candidate: &dyn Policy,
+    reference: &dyn Policy,
+    windows: &[f32],
+) -> Result<Agreement, ModelError> {
+    let a = candidate.predict(windows)?;
+    let b = reference.predict(windows)?;
+    let thr = reference.meta().threshold;
+    let mut out = Agreement {
+        windows: b.len(),
+        max_abs_diff: 0.0,
+        decision_flips: 0,
+    };
+    for (p, q) in a.iter().zip(&b) {
+        let d = (p - q).abs();
+        // NaN on either side is the largest possible disagreement.
+        out.max_abs_diff = if d.is_nan() {
+            f32::INFINITY
+        } else {
+            out.max_abs_diff.max(d)
+        };
+        if (*p > thr) != (*q > thr) {
+            out.decision_flips += 1;
+        }
+    }
+    Ok(out)
+}
+
+impl NativePolicy {
+    /// Reads and validates `path` for the native engine on the CPU's fastest kernel.
+    pub fn load(path: &Path) -> Result<Self, ModelError> {
+        Self::from_bytes(path, &model::read_file(path)?, kernels::kernel())
+    }
+
+    /// As [`NativePolicy::load`] for the bytes of an ONNX file, on `kernel` (panics if the CPU cannot run it).
+    pub fn from_bytes(path: &Path, bytes: &[u8], kernel: Kernel) -> Result<Self, ModelError> {
+        let (_, meta, weights) = model::parse(path, bytes)?;
+        Ok(Self::from_parts(
+            path,
+            policy_id(path, bytes),
+            &weights,
+            meta,
+            kernel,
+        ))
+    }
+
+    /// The engine for already-validated weights (the reader checks sizes and finiteness).
+    pub fn from_parts(
+        path: &Path,
+        id: String,
+        weights: &LstmWeights,
+        meta: ModelMeta,
+        kernel: Kernel,
+    ) -> Self {
+        assert!(
+            kernel.supported(),
+            "this CPU cannot run the {kernel} kernel"
+        );
+        assert_eq!(
+            weights.input, N_FEATURES,
+            "native engine: weights.input must be 7"
+        );
+        let blocks: Vec<Block> = unit_groups(weights)
+            .iter()
+            .map(|units| Block::new(weights, units))
+            .collect();
+        let widest = blocks.iter().map(|b| b.h).max().unwrap_or(1);
+        let mut clamp = [f32::MAX; N_FEATURES];
+        clamp[RC_INDEX] = meta.rc_max;
+        NativePolicy {
+            path: path.to_path_buf(),
+            id,
+            meta,
+            kernel,
+            blocks,
+            widest,
+            b_out: weights.b_out,
+            clamp,
+            scratch: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// Hidden sizes of the independent groups the engine runs (one entry for a dense model).
+    pub fn block_sizes(&self) -> Vec<usize> {
+        self.blocks.iter().map(|b| b.h).collect()
+    }
+
+    /// The kernel its products run on.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+
+    /// `Ok(agreement)` when this engine agrees with `reference` (the same file on tract) to within
+    /// [`NATIVE_TOLERANCE`] on [`CHECK_WINDOWS`] synthetic windows; otherwise [`ModelError::Disagrees`].
+    pub fn checked(&self, reference: &dyn Policy) -> Result<Agreement, ModelError> {
+        let windows = iart_model::synthetic_windows(CHECK_WINDOWS, self.meta.window, 0x1a27);
+        let a = agreement(self, reference, &windows)?;
+        if a.max_abs_diff <= NATIVE_TOLERANCE {
+            Ok(a)
+        } else {
+            Err(ModelError::Disagrees {
+                path: self.path.clone(),
+                max_abs_diff: a.max_abs_diff,
+                flips: a.decision_flips,
+                windows: a.windows,
+            })
+        }
+    }
+
+    /// Scores `b ≤ NATIVE_CHUNK` windows (`b × T × 7` raw floats) into `out`.
+    fn pass(&self, s: &mut Scratch, windows: &[f32], b: usize, out: &mut Vec<f32>) {
+        let win = self.meta.window * N_FEATURES;
+        for t in 0..self.meta.window {
+            for j in 0..b {
+                let src = &windows[j * win + t * N_FEATURES..j * win + (t + 1) * N_FEATURES];
+                let dst = &mut s.xn[(t * b + j) * N_FEATURES..(t * b + j + 1) * N_FEATURES];
+                for f in 0..N_FEATURES {
+                    dst[f] = (src[f].min(self.clamp[f]) - self.meta.mean[f]) / self.meta.std[f];
+                }
+            }
+        }
+        s.z[..b].fill(self.b_out);
+        for block in &self.blocks {
+            self.run_block(block, s, b);
+        }
+        out.extend(s.z[..b].iter().map(|z| 1.0 / (1.0 + (-z).exp())));
+    }
+
+    /// Runs one block over the normalised windows in `s.xn` and adds its read-out to `s.z`.
+    fn run_block(&self, block: &Block, s: &mut Scratch, b: usize) {
+        let h = block.h;
+        let (k, g4) = (N_FEATURES + h, 4 * h);
+        for t in 0..self.meta.window {
+            for j in 0..b {
+                let row = &mut s.a[j * k..(j + 1) * k];
+                row[..N_FEATURES]
+                    .copy_from_slice(&s.xn[(t * b + j) * N_FEATURES..(t * b + j + 1) * N_FEATURES]);
+                if t == 0 {
+                    row[N_FEATURES..].fill(0.0);
+                } else {
+                    row[N_FEATURES..].copy_from_slice(&s.hid[j * h..(j + 1) * h]);
+                }
+            }
+            kernels::gemm_packed_with(
+                self.kernel,
+                b,
+                k,
+                g4,
+                &s.a,
+                k,
+                1,
+                8 * k,
+                &block.packed,
+                false,
+                &mut s.gates,
+                g4,
+            );
+            let (prev, cur) = s.cell.split_at_mut(1);
+            let (c_prev, c_cur) = if t % 2 == 0 {
+                (&prev[0], &mut cur[0])
+            } else {
+                (&cur[0], &mut prev[0])
+            };
+            cell_forward(
+                &mut s.gates[..b * g4],
+                &block.bias,
+                (t > 0).then(|| &c_prev[..b * h]),
+                &mut c_cur[..b * h],
+                &mut s.tcell[..b * h],
+                &mut s.hid[..b * h],
+                h,
+            );
+        }
+        for (j, z) in s.z[..b].iter_mut().enumerate() {
+            let hj = &s.hid[j * h..(j + 1) * h];
+            *z += hj.iter().zip(&block.w_out).map(|(a, w)| a * w).sum::<f32>();
+        }
+    }
+}
+
+impl Policy for NativePolicy {
+    fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    fn id(&self) -> &str {
+        &self.id
+    }
+
+    fn backend(&self) -> Backend {
+        Backend::Native
+    }
+
+    fn predict(&self, windows: &[f32]) -> Result<Vec<f32>, ModelError> {
+        let n = window_count(&self.path, &self.meta, windows)?;
+        let mut out = Vec::with_capacity(n);
+        if n == 0 {
+            return Ok(out);
+        }
+        let taken = self.scratch.lock().ok().and_then(|mut v| v.pop());
+        let mut s = taken.unwrap_or_else(|| Scratch::new(self.widest, self.meta.window));
+        let win = self.meta.window_len();
+        for chunk in windows.chunks(NATIVE_CHUNK * win) {
+            self.pass(&mut s, chunk, chunk.len() / win, &mut out);
+        }
+        if let Ok(mut v) = self.scratch.lock() {
+            v.push(s);
+        }
+        Ok(out)
+    }
+}

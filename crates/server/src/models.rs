@@ -1,0 +1,746 @@
+//! Model selection, caching and off-reactor inference for the assist server: resolves HELLO's `model`
+//! (or the patient's current model, or the shipped default) to a file safely inside the models directory,
+//! loads each model once (cached by the sha-256 of its file, bounded by memory, never per STATE), and
+//! scores windows on a pool of inference threads shared by every model ([`InferencePool`]): a worker
+//! drains up to `max_batch` pending windows from every session, makes one `predict` call per model among
+//! them, and answers each request through a oneshot channel.
+//!
+//! # Resolution rules
+//! - Empty `model`: `models/<patient>/current` (a text file whose first line names a model file in that
+//!   directory, e.g. `v3.onnx`) if it exists, else `models/default.onnx`.
+//! - Non-empty `model`: one or two `/`-separated components (`default`, `p01/v2`, `p01/v2.onnx`), each of
+//!   `[A-Za-z0-9_-][A-Za-z0-9_.-]*`, so neither `..`, absolute paths nor backslashes can appear; `.onnx` is
+//!   appended when the last component has no extension. The canonical path must stay inside the canonical
+//!   models directory (a symlink pointing out of it is refused).
+//! - The shipped default model is also built into the binary ([`EMBEDDED_DEFAULT`], the bytes of
+//!   `models/default.onnx` at build time): where `models/default.onnx` is absent, the default resolves to
+//!   it, so `iart serve` and `iart demo` work from any folder and after `cargo install`. A file in the
+//!   models directory always wins; `iart serve --no-embedded-default` refuses instead.
+//! - Every failure is a message for ERROR 3; nothing is ever invented in place of a missing model.
+
+use std::borrow::Cow;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{mpsc as std_mpsc, Arc, Mutex as StdMutex};
+use std::time::SystemTime;
+
+use tokio::sync::oneshot;
+use tracing::{debug, error, info};
+
+use iart_data::layout::{resolve_with, Resolved, EMBEDDED_DEFAULT};
+use iart_infer::load_policy_bytes;
+use iart_model::{Backend, ModelMeta, Policy};
+
+/// One window to score, the model to score it on, and where to send the answer.
+struct Request {
+    policy: Arc<dyn Policy>,
+    /// `window × 7` raw floats, oldest first.
+    window: Vec<f32>,
+    /// The session waiting for the probability (or the model's error message).
+    reply: oneshot::Sender<Result<f32, String>>,
+}
+
+/// The server's inference threads, shared by every model: each worker takes what is queued (up to
+/// `max_batch` windows), groups the windows by model, and makes one `predict` call per model. So a
+/// hundred patients with a hundred models need no more threads than one patient, and windows that share
+/// a model are batched within one turn. Cloning is cheap; the workers exit when the last clone drops.
+#[derive(Clone)]
+pub struct InferencePool {
+    tx: std_mpsc::Sender<Request>,
+    threads: usize,
+    /// Requests sent to the workers and not yet answered.
+    busy: Arc<AtomicUsize>,
+    /// Live [`ModelHandle`]s on this pool: one per session.
+    handles: Arc<AtomicUsize>,
+}
+
+/// Up to this many sessions per inference thread, a native model that few sessions share is scored on the
+/// session's own task while the pool is idle (see [`ModelHandle::infer`]).
+pub const INLINE_SESSIONS_PER_THREAD: usize = 200;
+/// A model shared by more sessions than this goes to the pool, where their windows batch.
+pub const INLINE_MAX_SHARING: usize = 4;
+
+impl std::fmt::Debug for InferencePool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("InferencePool")
+            .field("threads", &self.threads)
+            .finish_non_exhaustive()
+    }
+}
+
+impl InferencePool {
+    /// Starts `threads` workers (at least one), each scoring up to `max_batch` windows per turn.
+    pub fn start(threads: usize, max_batch: usize) -> std::io::Result<Self> {
+        let threads = threads.max(1);
+        let (tx, rx) = std_mpsc::channel::<Request>();
+        let rx = Arc::new(StdMutex::new(rx));
+        let busy = Arc::new(AtomicUsize::new(0));
+        for k in 0..threads {
+            let (rx, busy) = (rx.clone(), busy.clone());
+            std::thread::Builder::new()
+                .name(format!("iart-infer-{k}"))
+                .spawn(move || worker(rx, max_batch.max(1), &busy))?;
+        }
+        Ok(InferencePool {
+            tx,
+            threads,
+            busy,
+            handles: Arc::new(AtomicUsize::new(0)),
+        })
+    }
+
+    /// Worker threads.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+}
+
+/// Sessions one core serves with per-patient models of `iart train`'s shape (a 5 × 16 committee on 60-sample
+/// windows) at 30 Hz, kept at about 60 % of the core for latency (measured; see the README's figures).
+pub const SESSIONS_PER_CORE: usize = 230;
+
+/// The default session limit: what this machine's cores serve ([`SESSIONS_PER_CORE`] each).
+pub fn default_max_sessions() -> usize {
+    SESSIONS_PER_CORE * default_inference_threads()
+}
+
+/// The default number of inference threads: one per core.
+pub fn default_inference_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// A loaded model shared by every session that uses it; cloning is cheap.
+#[derive(Clone)]
+pub struct ModelHandle {
+    inner: Arc<HandleInner>,
+}
+
+struct HandleInner {
+    /// The file's name relative to the models directory.
+    name: String,
+    /// The model (its id, `<stem>@<sha prefix>`, goes into WELCOME and the sidecar).
+    policy: Arc<dyn Policy>,
+    /// Where its windows are scored.
+    pool: InferencePool,
+}
+
+impl Drop for HandleInner {
+    fn drop(&mut self) {
+        self.pool.handles.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+impl ModelHandle {
+    /// `policy`, known as `name`, scored on `pool`.
+    pub fn new(policy: Arc<dyn Policy>, name: String, pool: InferencePool) -> Self {
+        pool.handles.fetch_add(1, Ordering::AcqRel);
+        ModelHandle {
+            inner: Arc::new(HandleInner { name, policy, pool }),
+        }
+    }
+
+    /// The policy id.
+    pub fn id(&self) -> &str {
+        self.inner.policy.id()
+    }
+
+    /// The file's path relative to the models directory.
+    pub fn name(&self) -> &str {
+        &self.inner.name
+    }
+
+    /// The model's metadata.
+    pub fn meta(&self) -> &ModelMeta {
+        self.inner.policy.meta()
+    }
+
+    /// The engine that runs it.
+    pub fn backend(&self) -> Backend {
+        self.inner.policy.backend()
+    }
+
+    /// Whether [`ModelHandle::infer`] would score a window on the caller's task now.
+    pub fn scores_inline(&self) -> bool {
+        let pool = &self.inner.pool;
+        let light =
+            pool.handles.load(Ordering::Acquire) <= INLINE_SESSIONS_PER_THREAD * pool.threads;
+        // The cache holds one reference and every session's handle one more.
+        let sharing = Arc::strong_count(&self.inner.policy).saturating_sub(1);
+        light
+            && sharing <= INLINE_MAX_SHARING
+            && self.inner.policy.backend() == Backend::Native
+            && pool.busy.load(Ordering::Acquire) == 0
+    }
+
+    /// Scores one window. A native model (tens of µs) that at most [`INLINE_MAX_SHARING`] sessions share,
+    /// so that its windows would not batch anyway, is scored right here while the pool is idle and the
+    /// server has at most [`INLINE_SESSIONS_PER_THREAD`] sessions per inference thread: that saves the two
+    /// thread hand-offs that dominate a lone session's latency and a patient's own model's CPU. Otherwise
+    /// the window goes to the pool, where it can share a `predict` with other sessions' windows and keeps
+    /// the reactor free, and the session's task only waits on a oneshot.
+    pub async fn infer(&self, window: Vec<f32>) -> Result<f32, String> {
+        let pool = &self.inner.pool;
+        if self.scores_inline() {
+            let policy = &*self.inner.policy;
+            if let Some(msg) = length_error(window.len(), policy) {
+                return Err(msg);
+            }
+            return checked_predict(policy, &window, 1).map(|p| p[0]);
+        }
+        let (reply, rx) = oneshot::channel();
+        let policy = self.inner.policy.clone();
+        pool.busy.fetch_add(1, Ordering::AcqRel);
+        self.inner
+            .pool
+            .tx
+            .send(Request {
+                policy,
+                window,
+                reply,
+            })
+            .map_err(|_| {
+                pool.busy.fetch_sub(1, Ordering::AcqRel);
+                "inference worker has stopped".to_string()
+            })?;
+        rx.await
+            .map_err(|_| "inference worker dropped the request (it panicked?)".to_string())?
+    }
+}
+
+/// The worker loop: block for one request, drain up to `max_batch - 1` more, then one `predict` per
+/// model among them, and reply to all.
+fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize, busy: &AtomicUsize) {
+    let mut batch: Vec<Request> = Vec::with_capacity(max_batch);
+    let mut group: Vec<Request> = Vec::with_capacity(max_batch);
+    let mut input: Vec<f32> = Vec::new();
+    loop {
+        {
+            let Ok(rx) = rx.lock() else { return };
+            match rx.recv() {
+                Ok(r) => batch.push(r),
+                Err(_) => break, // every handle dropped
+            }
+            while batch.len() < max_batch {
+                match rx.try_recv() {
+                    Ok(r) => batch.push(r),
+                    Err(_) => break,
+                }
+            }
+        }
+        while !batch.is_empty() {
+            // The first request's model, and every other request for the same model, in arrival order.
+            let key = Arc::as_ptr(&batch[0].policy) as *const ();
+            let mut i = 0;
+            while i < batch.len() {
+                if Arc::as_ptr(&batch[i].policy) as *const () == key {
+                    group.push(batch.remove(i));
+                } else {
+                    i += 1;
+                }
+            }
+            score(&mut group, &mut input, busy);
+        }
+    }
+    debug!("inference worker exiting");
+}
+
+/// One `predict` for `group` (requests for one model), replying to each; empties `group` and takes its
+/// requests off `busy`.
+fn score(group: &mut Vec<Request>, input: &mut Vec<f32>, busy: &AtomicUsize) {
+    let policy = group[0].policy.clone();
+    // A request of the wrong length would poison the whole call; answer it alone. Each request stops
+    // counting as pending before its answer is sent, so a session that has its answer sees the pool idle.
+    group.retain_mut(|r| match length_error(r.window.len(), &*policy) {
+        None => true,
+        Some(msg) => {
+            busy.fetch_sub(1, Ordering::AcqRel);
+            let (tx, _) = oneshot::channel();
+            let _ = std::mem::replace(&mut r.reply, tx).send(Err(msg));
+            false
+        }
+    });
+    if group.is_empty() {
+        return;
+    }
+    input.clear();
+    for r in group.iter() {
+        input.extend_from_slice(&r.window);
+    }
+    let result = checked_predict(&*policy, input, group.len());
+    busy.fetch_sub(group.len(), Ordering::AcqRel);
+    match result {
+        Ok(p) => {
+            for (r, p) in group.drain(..).zip(p) {
+                let _ = r.reply.send(Ok(p));
+            }
+        }
+        Err(msg) => {
+            for r in group.drain(..) {
+                let _ = r.reply.send(Err(msg.clone()));
+            }
+        }
+    }
+}
+
+/// The message for a window of `len` floats that `policy` cannot score, if it cannot.
+fn length_error(len: usize, policy: &dyn Policy) -> Option<String> {
+    let window_len = policy.meta().window_len();
+    (len != window_len).then(|| format!("window has {len} floats, model needs {window_len}"))
+}
+
+/// One `predict` of `n` windows; an error, a wrong number of outputs or a panic becomes the message every
+/// session in the call gets (and is logged once).
+fn checked_predict(policy: &dyn Policy, input: &[f32], n: usize) -> Result<Vec<f32>, String> {
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| policy.predict(input)));
+    let result = match result {
+        Ok(Ok(p)) if p.len() == n => Ok(p),
+        Ok(Ok(p)) => Err(format!(
+            "model returned {} probabilities for {n} windows",
+            p.len()
+        )),
+        Ok(Err(e)) => Err(e.to_string()),
+        Err(_) => Err("model panicked during predict".to_string()),
+    };
+    if let Err(msg) = &result {
+        error!(model = policy.id(), n, "inference failed: {msg}");
+    }
+    result
+}
+
+/// A cached model: the policy, what it costs, and when a session last asked for it.
+struct Entry {
+    policy: Arc<dyn Policy>,
+    bytes: usize,
+    last_used: u64,
+}
+
+/// What the cache holds: loaded models by the sha-256 of their file, which file (and modification time)
+/// each path last resolved to, and the loads under way, so two HELLOs for one new model load it once.
+#[derive(Default)]
+struct CacheState {
+    by_hash: HashMap<[u8; 32], Entry>,
+    /// path → (mtime, hash) as last read, so an unchanged file is not read again.
+    paths: HashMap<PathBuf, (Option<SystemTime>, [u8; 32])>,
+    /// hash → the load in progress.
+    loading: HashMap<[u8; 32], Arc<tokio::sync::OnceCell<Arc<dyn Policy>>>>,
+    /// Sum of `Entry::bytes`.
+    total_bytes: usize,
+    /// Counter for `last_used`.
+    clock: u64,
+}
+
+impl CacheState {
+    fn touch(&mut self, hash: &[u8; 32]) -> Option<Arc<dyn Policy>> {
+        self.clock += 1;
+        let now = self.clock;
+        self.by_hash.get_mut(hash).map(|e| {
+            e.last_used = now;
+            e.policy.clone()
+        })
+    }
+
+    /// Drops least recently used models until the total is within `limit` (the newest always stays).
+    /// Sessions that hold an evicted model keep it; the next HELLO for it loads it again.
+    fn evict_to(&mut self, limit: usize) -> Vec<String> {
+        let mut evicted = Vec::new();
+        while self.total_bytes > limit && self.by_hash.len() > 1 {
+            let Some((&hash, _)) = self.by_hash.iter().min_by_key(|(_, e)| e.last_used) else {
+                break;
+            };
+            if let Some(e) = self.by_hash.remove(&hash) {
+                self.total_bytes -= e.bytes;
+                self.paths.retain(|_, (_, h)| *h != hash);
+                evicted.push(e.policy.id().to_string());
+            }
+        }
+        evicted
+    }
+}
+
+/// Loaded models, by content, bounded by memory (least recently used first out), reloaded when a file
+/// changes on disk; loads run outside the cache's lock, so a HELLO for a loaded model never waits behind
+/// another model's load.
+pub struct ModelCache {
+    /// Where model names are resolved.
+    models_dir: PathBuf,
+    /// native, tract or ONNX Runtime.
+    backend: Backend,
+    /// Largest batch one `predict` call gets.
+    max_batch: usize,
+    /// Inference worker threads (for every model together).
+    threads: usize,
+    /// Most bytes of model files held at once.
+    max_bytes: usize,
+    /// Serve [`EMBEDDED_DEFAULT`] where the models directory has no default.
+    embedded_default: bool,
+    /// Started at the first load.
+    pool: StdMutex<Option<InferencePool>>,
+    state: StdMutex<CacheState>,
+}
+
+/// Default bound of the model cache: the summed size of the model files it holds.
+pub const DEFAULT_CACHE_BYTES: usize = 256 << 20;
+
+impl ModelCache {
+    /// An empty cache.
+    pub fn new(models_dir: PathBuf, backend: Backend, max_batch: usize, threads: usize) -> Self {
+        ModelCache {
+            models_dir,
+            backend,
+            max_batch,
+            threads,
+            max_bytes: DEFAULT_CACHE_BYTES,
+            embedded_default: true,
+            pool: StdMutex::new(None),
+            state: StdMutex::new(CacheState::default()),
+        }
+    }
+
+    /// The same cache, refusing (ERROR 3) instead of serving the embedded default when the models
+    /// directory has none.
+    pub fn without_embedded_default(mut self) -> Self {
+        self.embedded_default = false;
+        self
+    }
+
+    /// The same cache, holding at most `bytes` of model files.
+    pub fn with_max_bytes(mut self, bytes: usize) -> Self {
+        self.max_bytes = bytes;
+        self
+    }
+
+    /// An empty cache configured from a [`super::ServerConfig`].
+    pub fn for_config(c: &super::ServerConfig) -> Self {
+        let cache = Self::new(
+            c.models_dir.clone(),
+            c.backend,
+            c.max_batch,
+            c.inference_threads,
+        )
+        .with_max_bytes(c.model_cache_bytes);
+        if c.embedded_default {
+            cache
+        } else {
+            cache.without_embedded_default()
+        }
+    }
+
+    /// Whether the embedded default stands in for a missing `models/default.onnx`.
+    pub fn serves_embedded_default(&self) -> bool {
+        self.embedded_default
+    }
+
+    /// Whether the file at `path` was loaded and is still held.
+    pub fn is_cached(&self, path: &Path) -> bool {
+        let s = self.lock_state();
+        s.paths
+            .get(path)
+            .is_some_and(|(_, h)| s.by_hash.contains_key(h))
+    }
+
+    /// Models held, and the summed size of their files.
+    pub fn held(&self) -> (usize, usize) {
+        let s = self.lock_state();
+        (s.by_hash.len(), s.total_bytes)
+    }
+
+    /// The models directory.
+    pub fn models_dir(&self) -> &Path {
+        &self.models_dir
+    }
+
+    fn lock_state(&self) -> std::sync::MutexGuard<'_, CacheState> {
+        // A panic while holding the lock cannot leave the maps inconsistent in a way that matters more
+        // than refusing every later HELLO would.
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn pool(&self) -> Result<InferencePool, String> {
+        let mut pool = self.pool.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = &*pool {
+            return Ok(p.clone());
+        }
+        let p = InferencePool::start(self.threads, self.max_batch)
+            .map_err(|e| format!("cannot start inference workers: {e}"))?;
+        *pool = Some(p.clone());
+        Ok(p)
+    }
+
+    /// Resolves and loads (or reuses) the model for a HELLO; errors are ERROR 3 messages.
+    pub async fn get(&self, patient: &str, requested: &str) -> Result<ModelHandle, String> {
+        let dir = self.models_dir.clone();
+        let (patient_s, requested_s) = (patient.to_string(), requested.to_string());
+        let embedded = self.embedded_default;
+        let resolved = tokio::task::spawn_blocking(move || {
+            resolve_with(&dir, &patient_s, &requested_s, embedded)
+        })
+        .await
+        .map_err(|e| format!("model resolution task failed: {e}"))??;
+        self.load(resolved).await
+    }
+
+    /// Installs an already-loaded `policy` as the model for `resolved` (as if it had been loaded from that
+    /// file at its current modification time). For start-up preloading and for fault-injection tests that
+    /// wrap a real policy.
+    pub async fn insert(
+        &self,
+        resolved: Resolved,
+        policy: Arc<dyn Policy>,
+    ) -> Result<ModelHandle, String> {
+        let file = read_model(&resolved).await?;
+        self.hold(
+            &resolved,
+            file.mtime,
+            file.hash,
+            file.bytes.len(),
+            policy.clone(),
+        );
+        Ok(ModelHandle::new(policy, resolved.name, self.pool()?))
+    }
+
+    fn hold(
+        &self,
+        resolved: &Resolved,
+        mtime: Option<SystemTime>,
+        hash: [u8; 32],
+        bytes: usize,
+        policy: Arc<dyn Policy>,
+    ) {
+        let mut s = self.lock_state();
+        s.paths.insert(resolved.path.clone(), (mtime, hash));
+        if s.by_hash.contains_key(&hash) {
+            s.touch(&hash);
+            return;
+        }
+        s.clock += 1;
+        let last_used = s.clock;
+        s.by_hash.insert(
+            hash,
+            Entry {
+                policy,
+                bytes,
+                last_used,
+            },
+        );
+        s.total_bytes += bytes;
+        for id in s.evict_to(self.max_bytes) {
+            info!(model = %id, "model cache full: least recently used model released");
+        }
+    }
+
+    /// Loads (or reuses) a resolved model file.
+    pub async fn load(&self, resolved: Resolved) -> Result<ModelHandle, String> {
+        let mtime = modified(&resolved);
+        // Fast path: the path was read before, its file has not changed, and the model is still held.
+        let known = {
+            let mut s = self.lock_state();
+            match s.paths.get(&resolved.path).copied() {
+                Some((t, hash)) if t == mtime => s.touch(&hash),
+                _ => None,
+            }
+        };
+        if let Some(policy) = known {
+            return Ok(ModelHandle::new(policy, resolved.name, self.pool()?));
+        }
+        let ModelFile { mtime, bytes, hash } = read_model(&resolved).await?;
+        let size = bytes.len();
+        let cell = {
+            let mut s = self.lock_state();
+            if let Some(policy) = s.touch(&hash) {
+                // The same content under another path, or a file touched but not changed.
+                s.paths.insert(resolved.path.clone(), (mtime, hash));
+                drop(s);
+                return Ok(ModelHandle::new(policy, resolved.name, self.pool()?));
+            }
+            s.loading.entry(hash).or_default().clone()
+        };
+        let (backend, path) = (self.backend, resolved.path.clone());
+        let loaded = cell
+            .get_or_try_init(|| async move {
+                tokio::task::spawn_blocking(move || load_policy_bytes(&path, &bytes, backend))
+                    .await
+                    .map_err(|e| format!("model load task failed: {e}"))?
+                    .map_err(|e| e.to_string())
+            })
+            .await;
+        self.lock_state().loading.remove(&hash);
+        let policy = loaded
+            .map_err(|e| format!("cannot load model {:?}: {e}", resolved.name))?
+            .clone();
+        self.hold(&resolved, mtime, hash, size, policy.clone());
+        let m = policy.meta();
+        info!(
+            model = %resolved.name, id = policy.id(), window = m.window, rate_hz = m.rate_hz,
+            threshold = m.threshold, hidden = m.hidden, backend = %policy.backend(), "model loaded"
+        );
+        Ok(ModelHandle::new(policy, resolved.name, self.pool()?))
+    }
+}
+
+/// The file's modification time (`None` for the embedded default or an unreadable file); one `stat`.
+fn modified(resolved: &Resolved) -> Option<SystemTime> {
+    if resolved.embedded {
+        return None;
+    }
+    std::fs::metadata(&resolved.path)
+        .and_then(|m| m.modified())
+        .ok()
+}
+
+/// A model file as read once: its modification time, bytes and their sha-256.
+struct ModelFile {
+    mtime: Option<SystemTime>,
+    bytes: Cow<'static, [u8]>,
+    hash: [u8; 32],
+}
+
+/// Reads the model's bytes off the reactor; the load then parses exactly the bytes that were hashed.
+async fn read_model(resolved: &Resolved) -> Result<ModelFile, String> {
+    use sha2::Digest;
+    let r = resolved.clone();
+    tokio::task::spawn_blocking(move || {
+        let mtime = modified(&r);
+        let bytes = if r.embedded {
+            Cow::Borrowed(EMBEDDED_DEFAULT)
+        } else {
+            Cow::Owned(
+                std::fs::read(&r.path)
+                    .map_err(|e| format!("cannot read model {:?}: {e}", r.name))?,
+            )
+        };
+        let hash = sha2::Sha256::digest(&bytes).into();
+        Ok(ModelFile { mtime, bytes, hash })
+    })
+    .await
+    .map_err(|e| format!("model read task failed: {e}"))?
+}
+
+#[cfg(test)]
+mod cache_tests {
+    use super::*;
+    use iart_model::{synthetic_windows, write_onnx, LstmWeights};
+
+    fn write_model(dir: &Path, name: &str, seed: u64) -> PathBuf {
+        let path = dir.join(name);
+        let meta = iart_model::synthetic_meta(8, seed);
+        write_onnx(&path, &LstmWeights::random(8, 0.5, seed), &meta).unwrap();
+        path
+    }
+
+    fn resolved(path: &Path) -> Resolved {
+        Resolved::file(
+            path.to_path_buf(),
+            path.file_name().unwrap().to_string_lossy(),
+        )
+    }
+
+    #[tokio::test]
+    async fn one_pool_thread_answers_interleaved_windows_of_many_models_each_with_its_own_model() {
+        let d = tempfile::tempdir().unwrap();
+        // tract models always go through the pool.
+        let cache = ModelCache::new(d.path().into(), Backend::Tract, 64, 1);
+        let mut handles = Vec::new();
+        for seed in 0..5 {
+            let path = write_model(d.path(), &format!("m{seed}.onnx"), seed);
+            handles.push(cache.load(resolved(&path)).await.unwrap());
+            assert!(!handles.last().unwrap().scores_inline());
+        }
+        let windows = synthetic_windows(40, 30, 7);
+        let wl = 30 * 7;
+        let mut calls = Vec::new();
+        for (k, w) in windows.chunks_exact(wl).enumerate() {
+            let h = handles[k % handles.len()].clone();
+            let w = w.to_vec();
+            calls.push(tokio::spawn(async move { h.infer(w).await }));
+        }
+        for (k, call) in calls.into_iter().enumerate() {
+            let got = call.await.unwrap().unwrap();
+            let h = &handles[k % handles.len()];
+            let want = h
+                .inner
+                .policy
+                .predict(&windows[k * wl..(k + 1) * wl])
+                .unwrap()[0];
+            assert_eq!(got, want, "window {k} on model {}", h.name());
+        }
+        assert_eq!(handles[0].inner.pool.threads(), 1);
+        let err = handles[0].infer(vec![0.0; 7]).await.unwrap_err();
+        assert!(err.contains("window has 7 floats"), "{err}");
+    }
+
+    #[tokio::test]
+    async fn a_native_model_few_sessions_share_is_scored_inline_and_a_widely_shared_one_on_the_pool(
+    ) {
+        let d = tempfile::tempdir().unwrap();
+        let path = write_model(d.path(), "n.onnx", 8);
+        let cache = ModelCache::new(d.path().into(), Backend::Native, 64, 1);
+        let first = cache.load(resolved(&path)).await.unwrap();
+        assert_eq!(first.backend(), Backend::Native);
+        assert!(first.scores_inline(), "one session on an idle server");
+        let w = synthetic_windows(1, 30, 3);
+        let want = first.inner.policy.predict(&w).unwrap()[0];
+        assert_eq!(first.infer(w.clone()).await.unwrap(), want);
+        let err = first.infer(vec![0.0; 7]).await.unwrap_err();
+        assert!(err.contains("window has 7 floats"), "{err}");
+        // More sessions on the same model than INLINE_MAX_SHARING: their windows batch on the pool.
+        let mut more = Vec::new();
+        for _ in 0..INLINE_MAX_SHARING {
+            more.push(cache.load(resolved(&path)).await.unwrap());
+        }
+        assert!(!first.scores_inline());
+        assert_eq!(more[0].infer(w.clone()).await.unwrap(), want);
+        drop(more);
+        assert!(first.scores_inline(), "the others closed");
+    }
+
+    #[tokio::test]
+    async fn a_full_cache_releases_the_least_recently_used_model_and_loads_it_again_on_demand() {
+        let d = tempfile::tempdir().unwrap();
+        let paths: Vec<PathBuf> = (0..3)
+            .map(|k| write_model(d.path(), &format!("m{k}.onnx"), k))
+            .collect();
+        let size = std::fs::metadata(&paths[0]).unwrap().len() as usize;
+        let cache =
+            ModelCache::new(d.path().into(), Backend::Tract, 64, 1).with_max_bytes(2 * size + 1);
+        let held_a = cache.load(resolved(&paths[0])).await.unwrap();
+        cache.load(resolved(&paths[1])).await.unwrap();
+        // Using m0 again makes m1 the least recently used one.
+        cache.load(resolved(&paths[0])).await.unwrap();
+        cache.load(resolved(&paths[2])).await.unwrap();
+        assert_eq!(cache.held(), (2, 2 * size));
+        assert!(cache.is_cached(&paths[0]) && cache.is_cached(&paths[2]));
+        assert!(
+            !cache.is_cached(&paths[1]),
+            "m1 was the least recently used"
+        );
+        // A session still holding an evicted model keeps scoring on it…
+        assert!(held_a.infer(synthetic_windows(1, 30, 1)).await.is_ok());
+        // …and the next HELLO for the evicted one loads it again.
+        let again = cache.load(resolved(&paths[1])).await.unwrap();
+        assert_eq!(again.name(), "m1.onnx");
+        assert!(cache.is_cached(&paths[1]));
+        assert_eq!(cache.held().0, 2);
+    }
+
+    #[tokio::test]
+    async fn the_same_model_under_two_names_is_loaded_once_and_a_changed_file_is_reloaded() {
+        let d = tempfile::tempdir().unwrap();
+        let a = write_model(d.path(), "a.onnx", 3);
+        let b = d.path().join("b.onnx");
+        std::fs::copy(&a, &b).unwrap();
+        let cache = ModelCache::new(d.path().into(), Backend::Native, 64, 1);
+        let ha = cache.load(resolved(&a)).await.unwrap();
+        let hb = cache.load(resolved(&b)).await.unwrap();
+        assert!(Arc::ptr_eq(&ha.inner.policy, &hb.inner.policy));
+        assert_eq!((ha.name(), hb.name()), ("a.onnx", "b.onnx"));
+        assert_eq!(cache.held().0, 1);
+        // A new model written over b (a later modification time) is a different model.
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        write_model(d.path(), "b.onnx", 4);
+        let hb2 = cache.load(resolved(&b)).await.unwrap();
+        assert!(!Arc::ptr_eq(&ha.inner.policy, &hb2.inner.policy));
+        assert_ne!(ha.id(), hb2.id());
+        assert_eq!(cache.held().0, 2);
+    }
+}
