@@ -1,5 +1,5 @@
-//! CPU-specific fast paths of the LSTM kernels, shared by the trainer (`iart::train::lstm`) and the native
-//! inference engine (`iart::model`). Every product of a training step — the recurrent ones of
+//! CPU-specific fast paths of the LSTM kernels, shared by the trainer (`iart_train::lstm`) and the native
+//! inference engine (`iart_infer::NativePolicy`). Every product of a training step — the recurrent ones of
 //! each time step (`G_t += H_{t−1}·Rᵀ` forward, `dH_{t−1} = dG_t·R` backward: small `B × H × 4H` products
 //! run 2·(T−1) times per batch with the same `R`) and the once-per-batch input and weight-gradient ones —
 //! multiplies against an operand packed once per batch into 16-column panels ([`pack_panels`]), so nothing

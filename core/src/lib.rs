@@ -10,6 +10,7 @@
 //!   radius of curvature there, and the branch-keeping [`features::Tracker`].
 //! - [`control`]: the error-reduction law `Kp (x_d - x) - Kd xdot` and the choice of its target `x_d`.
 //! - [`sim`]: the simulated patient, therapists, override rule and the world that runs them together.
+//! - [`stats`]: the nearest-rank percentile and the interpolated quantile, for every figure.
 //! - [`vec3`]: the small `[f64; 3]` helpers the others use.
 //! - [`kernels`] and [`fastmath`]: the LSTM's packed GEMM microkernels (AVX-512, AVX2+FMA, portable), its
 //!   cell step and vectorisable `exp`/`sigmoid`/`tanh`, shared by the trainer and the native inference
@@ -21,6 +22,7 @@ pub mod fastmath;
 pub mod features;
 pub mod kernels;
 pub mod sim;
+pub mod stats;
 pub mod vec3;
 
 pub use control::{er_force, target_point, ErParams, Phase, Target};

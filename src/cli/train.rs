@@ -133,31 +133,6 @@ fn parse_inputs(s: &str) -> Result<Inputs, String> {
     Inputs::parse(s)
 }
 
-/// Formats a time as RFC 3339 UTC with second precision (`2026-05-01T12:00:00Z`).
-pub fn rfc3339_utc(t: SystemTime) -> String {
-    let secs = t
-        .duration_since(SystemTime::UNIX_EPOCH)
-        .map(|d| d.as_secs() as i64)
-        .unwrap_or(0);
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Howard Hinnant's civil_from_days.
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60
-    )
-}
-
 /// A temporary sibling of `path` (same directory, so the final rename is atomic), keeping its extension.
 fn temp_sibling(path: &Path, ext: &str) -> PathBuf {
     let name = path
@@ -250,7 +225,10 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
         "command_line".into(),
         json!(std::env::args().collect::<Vec<_>>().join(" ")),
     );
-    prov.insert("created_utc".into(), json!(rfc3339_utc(SystemTime::now())));
+    prov.insert(
+        "created_utc".into(),
+        json!(iart_data::time::rfc3339_secs(SystemTime::now())),
+    );
     prov.insert(
         "train_seconds".into(),
         json!((seconds * 1000.0).round() / 1000.0),
@@ -446,14 +424,6 @@ fn run_bench(args: &TrainArgs, epochs: usize) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn rfc3339_formats_known_instants() {
-        let at = |s: u64| rfc3339_utc(SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(s));
-        assert_eq!(at(0), "1970-01-01T00:00:00Z");
-        assert_eq!(at(951_782_400), "2000-02-29T00:00:00Z");
-        assert_eq!(at(1_767_225_599), "2025-12-31T23:59:59Z");
-    }
 
     #[test]
     fn flags_parse_with_paper_defaults() {

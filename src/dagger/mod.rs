@@ -52,7 +52,7 @@ use crate::eval::Metrics;
 use crate::registry::{Entry, Registry, RegistryError};
 use iart_data::dataset::check_recording;
 use iart_data::recording;
-use iart_data::recording::{Recording, RecordingError, Row, Sidecar};
+use iart_data::recording::{Ended, Recording, RecordingError, Row, SessionMode, Sidecar};
 use iart_model as model;
 use iart_model::{Backend, ModelError};
 use iart_train as train;
@@ -154,7 +154,7 @@ pub struct UsedRecording {
     /// Hex sha256 of the CSV.
     pub sha256: String,
     /// `demonstrate` or `dagger`.
-    pub mode: String,
+    pub mode: SessionMode,
     /// Data rows.
     pub rows: usize,
     /// Windows taken.
@@ -200,30 +200,6 @@ fn read_sidecar(csv: &Path) -> Result<Sidecar, DaggerError> {
             ),
         }),
     }
-}
-
-/// The recordings of `patient`: `<data_dir>/<patient>/*.csv`, sorted by name.
-pub fn patient_recordings(data_dir: &Path, patient: &str) -> Result<Vec<PathBuf>, DaggerError> {
-    let dir = data_dir.join(patient);
-    let mut out = Vec::new();
-    match std::fs::read_dir(&dir) {
-        Ok(rd) => {
-            for e in rd {
-                let e = e.map_err(|source| RecordingError::Io {
-                    path: dir.clone(),
-                    source,
-                })?;
-                let p = e.path();
-                if p.extension().is_some_and(|x| x == "csv") && p.is_file() {
-                    out.push(p);
-                }
-            }
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        Err(source) => return Err(RecordingError::Io { path: dir, source }.into()),
-    }
-    out.sort();
-    Ok(out)
 }
 
 /// Rows of a dagger recording the patient overrode (label ≠ 0).
@@ -289,7 +265,7 @@ pub fn gather(
         )));
     }
     iart_data::layout::validate_patient(patient).map_err(DaggerError::Config)?;
-    let paths = patient_recordings(data_dir, patient)?;
+    let paths = recording::patient_recordings(data_dir, patient)?;
     if paths.is_empty() {
         return Err(DaggerError::NoRecordings {
             patient: patient.into(),
@@ -304,7 +280,7 @@ pub fn gather(
         let side = read_sidecar(p)?;
         // A session still being recorded is not data yet; one whose server crashed (`crashed`, or
         // `open` with nobody holding the CSV) is used for the rows that reached the disk.
-        if side.ended == recording::ENDED_OPEN && recording::recording_in_progress(p) {
+        if side.ended == Ended::Open && recording::recording_in_progress(p) {
             in_progress_skipped += 1;
             continue;
         }
@@ -321,24 +297,16 @@ pub fn gather(
         })?;
         let sha = hex::encode(sha2::Sha256::digest(&bytes));
         let rec = recording::parse_str(p, &String::from_utf8_lossy(&bytes))?;
-        match side.mode.as_str() {
-            "demonstrate" => {
+        match side.mode {
+            SessionMode::Demonstrate => {
                 check_recording(&rec, window)?;
                 demos.push((rec, sha));
             }
-            "dagger" => {
+            SessionMode::Dagger => {
                 check_recording(&rec, window)?;
                 daggers.push((rec, sha));
             }
-            "assist" => assist_skipped += 1,
-            other => {
-                return Err(DaggerError::Sidecar {
-                    path: recording::sidecar_path(p),
-                    message: format!(
-                        "unknown mode {other:?} (expected demonstrate, assist or dagger)"
-                    ),
-                })
-            }
+            SessionMode::Assist => assist_skipped += 1,
         }
     }
     let mut ds = Dataset::new(window);
@@ -348,7 +316,7 @@ pub fn gather(
         used.push(UsedRecording {
             path: rec.path.display().to_string(),
             sha256: sha.clone(),
-            mode: "demonstrate".into(),
+            mode: SessionMode::Demonstrate,
             rows: rec.rows.len(),
             windows: n,
             overrides: 0,
@@ -377,7 +345,7 @@ pub fn gather(
         used.push(UsedRecording {
             path: rec.path.display().to_string(),
             sha256: sha.clone(),
-            mode: "dagger".into(),
+            mode: SessionMode::Dagger,
             rows: rec.rows.len(),
             windows: n,
             overrides: all.len(),

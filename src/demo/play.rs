@@ -24,6 +24,7 @@ use tokio::time::{interval, sleep_until, Instant, MissedTickBehavior};
 use super::phase::TaskPhase;
 use super::summary::Sample;
 use crate::harness::client::{hello, Client};
+use iart_data::recording::Row;
 
 /// Send a HEARTBEAT when nothing went to the bridge for this long (its watchdog is 250 ms).
 pub const HEARTBEAT_AFTER: Duration = Duration::from_millis(100);
@@ -257,14 +258,16 @@ pub async fn play(mut spec: PlaySpec<'_>) -> anyhow::Result<Played> {
                 s_tx.send(Message::State(state)).await.map_err(|e| anyhow!("assist server {saddr}: sending STATE: {e}"))?;
                 pending.push_back((
                     Sample {
-                        seq,
-                        t,
-                        features,
-                        pos: d.pos,
-                        label_on,
-                        p_assist: f32::NAN,
-                        assist: false,
-                        source: 0,
+                        row: Row {
+                            seq,
+                            t,
+                            features,
+                            pos: d.pos,
+                            label,
+                            p_assist: f32::NAN,
+                            assist: 0,
+                            source: 0,
+                        },
                         latency_s: f64::NAN,
                     },
                     now,
@@ -343,22 +346,22 @@ fn take_reply(
                     d.seq
                 )
             })?;
-            if s.seq != d.seq {
+            if s.row.seq != d.seq {
                 bail!(
                     "assist server {saddr}: DECISION seq {} answers STATE seq {} (out of order)",
                     d.seq,
-                    s.seq
+                    s.row.seq
                 );
             }
             s.latency_s = sent.elapsed().as_secs_f64();
-            s.p_assist = d.p_assist;
-            s.assist = d.assist != 0;
-            s.source = d.source;
+            s.row.p_assist = d.p_assist;
+            s.row.assist = d.assist;
+            s.row.source = d.source;
             out.samples.push(s);
-            Ok(Some(s.assist))
+            Ok(Some(s.assisted()))
         }
         Message::Error(e) if e.fatal == 0 => {
-            if pending.front().is_some_and(|(s, _)| s.seq == e.seq) {
+            if pending.front().is_some_and(|(s, _)| s.row.seq == e.seq) {
                 pending.pop_front();
             }
             out.server_errors

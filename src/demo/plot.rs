@@ -22,7 +22,7 @@ enum Kind {
 
 impl Kind {
     fn of(s: &Sample) -> Kind {
-        if s.assist {
+        if s.assisted() {
             Kind::Assisted
         } else if s.tracking() {
             Kind::Free
@@ -113,7 +113,7 @@ fn draw(
         root
     };
     let panels = root.split_evenly((1, 2));
-    let pos: Vec<[f64; 3]> = samples.iter().map(|s| s.pos.map(f64::from)).collect();
+    let pos: Vec<[f64; 3]> = samples.iter().map(|s| s.row.pos.map(f64::from)).collect();
     let kinds: Vec<Kind> = samples.iter().map(Kind::of).collect();
     for (panel, (axis, name)) in panels.iter().zip([(1usize, "y"), (2usize, "z")]) {
         let all = || reference.iter().chain(pos.iter());
@@ -196,22 +196,24 @@ mod tests {
     fn s(k: u32, assist: bool, tracking: bool) -> Sample {
         let a = k as f32 * 0.2;
         Sample {
-            seq: k,
-            t: k as f64 / 30.0,
-            features: [
-                0.0,
-                0.0,
-                0.0,
-                1.0,
-                50.0,
-                10.0,
-                if tracking { 1.0 } else { 0.0 },
-            ],
-            pos: [40.0 * a.cos(), 40.0 * a.sin(), k as f32],
-            label_on: false,
-            p_assist: f32::NAN,
-            assist,
-            source: 0,
+            row: iart_data::recording::Row {
+                seq: k,
+                t: k as f64 / 30.0,
+                features: [
+                    0.0,
+                    0.0,
+                    0.0,
+                    1.0,
+                    50.0,
+                    10.0,
+                    if tracking { 1.0 } else { 0.0 },
+                ],
+                pos: [40.0 * a.cos(), 40.0 * a.sin(), k as f32],
+                label: 1,
+                p_assist: f32::NAN,
+                assist: u8::from(assist),
+                source: 0,
+            },
             latency_s: 0.001,
         }
     }

@@ -3,30 +3,18 @@
 //! simulated therapist's shadow labels (accuracy, TPR, TNR via [`crate::eval::metrics`]), mean error with
 //! and without assistance, and STATE→DECISION latency percentiles. Pure: samples in, figures out.
 
-use iart_core::features::{is_tracking, IS_TRACK};
+use iart_core::stats::nearest_rank;
+use iart_data::recording::Row;
 use serde::Serialize;
 
 use crate::eval::metrics::Metrics;
 
-/// One STATE sent and the DECISION that answered it.
+/// One STATE the harness sent with the DECISION that answered it: the row the server records for it (the
+/// shadow label as `label`, the DECISION's `p_assist`, `assist` and `source`) and the round trip.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
-    /// STATE seq.
-    pub seq: u32,
-    /// STATE t (client seconds).
-    pub t: f64,
-    /// The local state sent, `is_track` as the client's phase.
-    pub features: [f32; 7],
-    /// Cursor position (mm).
-    pub pos: [f32; 3],
-    /// The shadow label: the simulated therapist would assist.
-    pub label_on: bool,
-    /// DECISION p_assist (NaN during warm-up).
-    pub p_assist: f32,
-    /// DECISION assist.
-    pub assist: bool,
-    /// DECISION source.
-    pub source: u8,
+    /// The row, as the server's recording has it.
+    pub row: Row,
     /// Seconds from sending the STATE to receiving its DECISION.
     pub latency_s: f64,
 }
@@ -34,12 +22,22 @@ pub struct Sample {
 impl Sample {
     /// The error magnitude `e` (mm).
     pub fn error_mm(&self) -> f64 {
-        self.features[3] as f64
+        self.row.features[3] as f64
     }
 
-    /// Whether the client was in the tracking phase ([`is_tracking`]).
+    /// Whether the client was in the tracking phase.
     pub fn tracking(&self) -> bool {
-        is_tracking(self.features[IS_TRACK].into())
+        self.row.tracking()
+    }
+
+    /// Whether the DECISION switched assistance on.
+    pub fn assisted(&self) -> bool {
+        self.row.assist != 0
+    }
+
+    /// Whether the simulated therapist, in shadow, would have assisted.
+    pub fn therapist_on(&self) -> bool {
+        self.row.label_on() == Some(true)
     }
 }
 
@@ -85,15 +83,6 @@ pub struct Figures {
     pub latency: LatencyFigures,
 }
 
-/// Nearest-rank percentile `q` (0..=1) of `sorted` (ascending); NaN when empty.
-pub fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let rank = (q.clamp(0.0, 1.0) * sorted.len() as f64).ceil() as usize;
-    sorted[rank.clamp(1, sorted.len()) - 1]
-}
-
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
     let (s, n) = values
         .filter(|v| v.is_finite())
@@ -116,8 +105,8 @@ fn pct(k: usize, n: usize) -> f64 {
 /// The figures of `samples`.
 pub fn figures(samples: &[Sample]) -> Figures {
     let n = samples.len();
-    let labels: Vec<bool> = samples.iter().map(|s| s.label_on).collect();
-    let preds: Vec<bool> = samples.iter().map(|s| s.assist).collect();
+    let labels: Vec<bool> = samples.iter().map(Sample::therapist_on).collect();
+    let preds: Vec<bool> = samples.iter().map(Sample::assisted).collect();
     let mut lat: Vec<f64> = samples
         .iter()
         .map(|s| s.latency_s * 1e3)
@@ -125,7 +114,7 @@ pub fn figures(samples: &[Sample]) -> Figures {
         .collect();
     lat.sort_by(f64::total_cmp);
     let duration_s = match (samples.first(), samples.last()) {
-        (Some(a), Some(b)) => b.t - a.t,
+        (Some(a), Some(b)) => b.row.t - a.row.t,
         _ => 0.0,
     };
     Figures {
@@ -133,12 +122,22 @@ pub fn figures(samples: &[Sample]) -> Figures {
         duration_s,
         assisted_pct: pct(preds.iter().filter(|&&p| p).count(), n),
         therapist_pct: pct(labels.iter().filter(|&&l| l).count(), n),
-        model_decided_pct: pct(samples.iter().filter(|s| s.source == 1).count(), n),
+        model_decided_pct: pct(samples.iter().filter(|s| s.row.source == 1).count(), n),
         agreement: Metrics::of(&labels, &preds),
         mean_error_mm: ErrorFigures {
             all: mean(samples.iter().map(Sample::error_mm)),
-            assisted: mean(samples.iter().filter(|s| s.assist).map(Sample::error_mm)),
-            unassisted: mean(samples.iter().filter(|s| !s.assist).map(Sample::error_mm)),
+            assisted: mean(
+                samples
+                    .iter()
+                    .filter(|s| s.assisted())
+                    .map(Sample::error_mm),
+            ),
+            unassisted: mean(
+                samples
+                    .iter()
+                    .filter(|s| !s.assisted())
+                    .map(Sample::error_mm),
+            ),
             tracking: mean(
                 samples
                     .iter()
@@ -147,8 +146,8 @@ pub fn figures(samples: &[Sample]) -> Figures {
             ),
         },
         latency: LatencyFigures {
-            p50_ms: percentile(&lat, 0.50),
-            p99_ms: percentile(&lat, 0.99),
+            p50_ms: nearest_rank(&lat, 0.50).unwrap_or(f64::NAN),
+            p99_ms: nearest_rank(&lat, 0.99).unwrap_or(f64::NAN),
             max_ms: lat.last().copied().unwrap_or(f64::NAN),
         },
     }
@@ -160,26 +159,18 @@ mod tests {
 
     fn sample(seq: u32, e: f32, label_on: bool, assist: bool, latency_ms: f64) -> Sample {
         Sample {
-            seq,
-            t: seq as f64 / 30.0,
-            features: [0.0, 0.0, 0.0, e, 100.0, 10.0, 1.0],
-            pos: [0.0; 3],
-            label_on,
-            p_assist: 0.5,
-            assist,
-            source: 1,
+            row: Row {
+                seq,
+                t: seq as f64 / 30.0,
+                features: [0.0, 0.0, 0.0, e, 100.0, 10.0, 1.0],
+                pos: [0.0; 3],
+                label: if label_on { 2 } else { 1 },
+                p_assist: 0.5,
+                assist: u8::from(assist),
+                source: 1,
+            },
             latency_s: latency_ms * 1e-3,
         }
-    }
-
-    #[test]
-    fn percentile_is_nearest_rank() {
-        let v: Vec<f64> = (1..=100).map(f64::from).collect();
-        assert_eq!(percentile(&v, 0.5), 50.0);
-        assert_eq!(percentile(&v, 0.99), 99.0);
-        assert_eq!(percentile(&v, 1.0), 100.0);
-        assert_eq!(percentile(&v, 0.0), 1.0);
-        assert!(percentile(&[], 0.5).is_nan());
     }
 
     #[test]

@@ -4,8 +4,8 @@
 //! inference backend (tract), and its decisions (`P > threshold`) are scored against the labels
 //! ([`metrics`]). Optional instantaneous [`baselines`] (an error threshold and a logistic regression on
 //! the current sample) are fitted on training recordings and scored on the same windows; [`plot`]
-//! draws the paper's Fig. 4 timeline; [`experiment`] runs the paper's imitation experiment on the
-//! simulator; [`cli`] is `iart eval` and `iart experiment`.
+//! draws the paper's Fig. 4 timeline; [`cli`] is `iart eval`. The experiments that use it are
+//! `crate::experiments`.
 //!
 //! # Layout
 //! - [`EvalSet`]: the windows, labels, current samples and times of a list of recordings.
@@ -14,7 +14,6 @@
 
 pub mod baselines;
 pub mod cli;
-pub mod experiment;
 pub mod metrics;
 pub mod plot;
 

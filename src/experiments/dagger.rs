@@ -57,12 +57,12 @@ use serde::Serialize;
 use serde_json::json;
 
 use super::boxplot::write_boxplot_png;
-use super::closed_loop::{self, LoopMode};
 use crate::dagger::{self, RetrainConfig};
 use crate::registry::Registry;
 use crate::report::{welch_t, BoxStats, TTest};
+use crate::sim_cli::closed_loop::{self, LoopMode};
 use crate::sim_cli::{self, CurveSpec, SimSpec};
-use iart_data::recording::{Row, Sidecar};
+use iart_data::recording::{Ended, Row, SessionMode, Sidecar};
 use iart_model::Backend;
 use iart_train as train;
 use iart_train::TrainConfig;
@@ -234,7 +234,7 @@ pub struct DaggerReport {
 const PATIENT: &str = "sim-dagger";
 
 fn sidecar(
-    mode: &str,
+    mode: SessionMode,
     session: &str,
     model: &str,
     rows: usize,
@@ -245,14 +245,14 @@ fn sidecar(
         session: session.into(),
         client: "iart experiment dagger".into(),
         patient: PATIENT.into(),
-        mode: mode.into(),
+        mode,
         model_requested: String::new(),
         model: model.into(),
         started_utc: "1970-01-01T00:00:00Z".into(),
         started_unix: 0.0,
         samples: rows as u64,
         seq_gaps: 0,
-        ended: "bye".into(),
+        ended: Ended::Bye,
         extra: match extra {
             serde_json::Value::Object(m) => m,
             _ => Default::default(),
@@ -460,7 +460,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
             &pdir.join(format!("{session}.csv")),
             &run.rows,
             &sidecar(
-                "dagger",
+                SessionMode::Dagger,
                 &session,
                 current.id(),
                 run.rows.len(),
@@ -530,7 +530,7 @@ pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerRe
             &a.out.join(format!("test-{name}.csv")),
             &r.rows,
             &sidecar(
-                "assist",
+                SessionMode::Assist,
                 &format!("test-{name}"),
                 p.id(),
                 r.rows.len(),

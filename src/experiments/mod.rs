@@ -1,18 +1,20 @@
-//! The paper's DAgger-phase experiments on the simulator (`iart experiment dagger|special|realtime`):
-//! the DAgger correction of a therapist who assists too often, the assist-on-stop behaviour, and realtime
-//! evaluation of seven subjects in closed loop. Each takes `--seed` and `--json`, writes a markdown report
+//! The experiments on the simulator (`iart experiment imitation|dagger|special|realtime|generalise`): the
+//! paper's imitation of the therapist on unseen curves, the DAgger correction of a therapist who assists too
+//! often, the assist-on-stop behaviour, realtime evaluation of seven subjects in closed loop, and
+//! generalisation in a domain-randomised world. Each takes `--seed` and `--json`, writes a markdown report
 //! with its plots, and prints a table beside the paper's numbers.
 //!
 //! # Layout
-//! - [`closed_loop`]: the simulated patient with a real model deciding (and, in DAgger, overriding).
 //! - [`boxplot`]: the box-plot PNG.
-//! - [`dagger`], [`special`], [`realtime`]: the experiments.
+//! - [`cli`]: `iart experiment` and its subcommands.
+//! - [`imitation`], [`dagger`], [`special`], [`realtime`]: the experiments.
 //! - [`generalise`]: one demonstration carried to a new curve in a domain-randomised world.
 
 pub mod boxplot;
-pub mod closed_loop;
+pub mod cli;
 pub mod dagger;
 pub mod generalise;
+pub mod imitation;
 pub mod realtime;
 pub mod special;
 

@@ -38,8 +38,7 @@ use crate::demo::summary::{figures, ErrorFigures, LatencyFigures};
 use crate::demo::{
     play_in_time, DemoArgs, DemoOptions, LocalBridge, LocalServer, ServerSide, ServoFigures,
 };
-use crate::report::cli::{sessions, ReportArgs};
-use crate::report::{build, write_timeline, Report, PAPER};
+use crate::report::{build, read_sessions, write_timeline, Report, PAPER};
 use crate::sim_cli::cli::CurveArgs;
 
 /// Flags of `iart experiment realtime`.
@@ -253,14 +252,7 @@ pub fn run(a: &RealtimeArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<Realti
         .iter()
         .map(|(p, _)| data_dir.join(&p.bye_ack.recording))
         .collect();
-    let sess = sessions(&ReportArgs {
-        patient: None,
-        data: data_dir.clone(),
-        recordings,
-        out: None,
-        json: false,
-        no_plots: true,
-    })?;
+    let sess = read_sessions(&recordings)?;
     let (mut report, scored) = build(&sess)?;
     let mut subjects = Vec::new();
     for ((f, (p, servo)), &s) in report.sessions.iter_mut().zip(&runs).zip(&a.subjects) {

@@ -31,13 +31,13 @@ use serde::Serialize;
 use serde_json::json;
 
 use super::boxplot::write_boxplot_png;
-use super::closed_loop::{self, LoopMode};
 use super::dagger::e_at_switch_on;
 use super::{at_switch_on, fmt_p, write_outputs};
 use crate::eval::metrics::{fmt_pct, Metrics};
 use crate::report::{welch_t, BoxStats, TTest};
+use crate::sim_cli::closed_loop::{self, LoopMode};
 use crate::sim_cli::{self, CurveSpec, SimSpec};
-use iart_data::recording::Row;
+use iart_data::recording::{Row, SessionMode};
 use iart_model as model;
 use iart_model::Backend;
 use iart_train as train;
@@ -224,7 +224,7 @@ pub fn run(a: &SpecialArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<Special
         side.session = name.into();
         side.client = "iart experiment special".into();
         if let Some(m) = model {
-            side.mode = "assist".into();
+            side.mode = SessionMode::Assist;
             side.model = m.into();
         }
         let path = a.out.join(format!("{name}.csv"));

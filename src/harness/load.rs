@@ -435,13 +435,10 @@ async fn ping_monitor(opts: Arc<LoadOptions>, until: Instant) -> Result<Vec<u32>
 
 /// Nearest-rank percentile of sorted microseconds; `u32::MAX` (a missing reply) is infinitely late.
 fn percentile(sorted: &[u32], q: f64) -> Duration {
-    if sorted.is_empty() {
-        return Duration::ZERO;
-    }
-    let idx = ((sorted.len() as f64 * q).ceil() as usize).clamp(1, sorted.len()) - 1;
-    match sorted[idx] {
-        u32::MAX => Duration::MAX,
-        us => Duration::from_micros(u64::from(us)),
+    match iart_core::stats::nearest_rank(sorted, q) {
+        None => Duration::ZERO,
+        Some(u32::MAX) => Duration::MAX,
+        Some(us) => Duration::from_micros(u64::from(us)),
     }
 }
 

@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use clap::Args;
 
-use super::{build, markdown, table, write_timeline, ReportError};
+use super::{build, markdown, read_sessions, table, write_timeline, ReportError};
 use iart_data::recording;
-use iart_data::recording::{Recording, Sidecar};
+use iart_data::recording::{Recording, SessionMode, Sidecar};
 
 /// Flags of `iart report`.
 #[derive(Args, Debug, Clone)]
@@ -34,17 +34,14 @@ pub struct ReportArgs {
 
 /// Reads the sessions the flags name: given files (sidecar optional) plus the patient's assist recordings.
 pub fn sessions(args: &ReportArgs) -> anyhow::Result<Vec<(Recording, Option<Sidecar>)>> {
-    let mut out = Vec::new();
-    for p in &args.recordings {
-        out.push((recording::read_file(p)?, recording::read_sidecar(p)?));
-    }
+    let mut out = read_sessions(&args.recordings)?;
     if let Some(patient) = &args.patient {
         iart_data::layout::validate_patient(patient)
             .map_err(|e| anyhow::anyhow!("--patient: {e}"))?;
-        for p in crate::dagger::patient_recordings(&args.data, patient)? {
+        for p in recording::patient_recordings(&args.data, patient)? {
             let side = recording::read_sidecar(&p)?;
             match &side {
-                Some(s) if s.mode == "assist" => {
+                Some(s) if s.mode == SessionMode::Assist => {
                     if s.patient != *patient {
                         bail!(
                             "{}: recording of patient {:?}, not {patient:?}",

@@ -23,7 +23,7 @@ use serde::Serialize;
 
 use crate::eval::plot::{write_timeline_png, Timeline};
 use crate::eval::{Confusion, EvalSet, Metrics};
-use iart_data::recording::{Recording, Sidecar};
+use iart_data::recording::{self, Recording, RecordingError, SessionMode, Sidecar};
 
 pub use self::stats::{paired_t, welch_t, BoxStats, TTest};
 
@@ -66,13 +66,23 @@ pub enum ReportError {
         rows: usize,
     },
     /// Not an assist recording.
-    #[error("{}: sidecar says mode {mode:?}; only assist-mode recordings have the model's decisions and a shadow key", path.display())]
+    #[error("{}: sidecar says mode \"{mode}\"; only assist-mode recordings have the model's decisions and a shadow key", path.display())]
     Mode {
         /// The CSV.
         path: PathBuf,
         /// Its mode.
-        mode: String,
+        mode: SessionMode,
     },
+}
+
+/// Reads each recording with its sidecar (when there is one), in the order given.
+pub fn read_sessions(
+    paths: &[PathBuf],
+) -> Result<Vec<(Recording, Option<Sidecar>)>, RecordingError> {
+    paths
+        .iter()
+        .map(|p| Ok((recording::read_file(p)?, recording::read_sidecar(p)?)))
+        .collect()
 }
 
 /// One session scored.
@@ -187,10 +197,10 @@ pub fn build(
     let mut pooled = Confusion::default();
     for (rec, side) in sessions {
         if let Some(s) = side {
-            if s.mode != "assist" {
+            if s.mode != SessionMode::Assist {
                 return Err(ReportError::Mode {
                     path: rec.path.clone(),
-                    mode: s.mode.clone(),
+                    mode: s.mode,
                 });
             }
         }

@@ -3,6 +3,7 @@
 //! computed here; statrs only supplies Student's t distribution for the two-sided p-value
 //! `p = 2·sf(|t|)` (the survival function, so very small p-values do not round to 0 through `1 − cdf`).
 
+use iart_core::stats::quantile_linear;
 use serde::Serialize;
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
@@ -103,20 +104,6 @@ pub struct BoxStats {
     pub hi: f64,
 }
 
-/// Linear-interpolation quantile of sorted data (`q` in [0, 1]).
-pub fn quantile_sorted(s: &[f64], q: f64) -> f64 {
-    if s.is_empty() {
-        return f64::NAN;
-    }
-    let pos = q.clamp(0.0, 1.0) * (s.len() - 1) as f64;
-    let (i, f) = (pos.floor() as usize, pos.fract());
-    if i + 1 < s.len() {
-        s[i] + f * (s[i + 1] - s[i])
-    } else {
-        s[i]
-    }
-}
-
 impl BoxStats {
     /// Of the finite values of `x`; `None` when there are none.
     pub fn of(x: &[f64]) -> Option<Self> {
@@ -126,9 +113,9 @@ impl BoxStats {
         }
         s.sort_by(f64::total_cmp);
         let (q1, median, q3) = (
-            quantile_sorted(&s, 0.25),
-            quantile_sorted(&s, 0.5),
-            quantile_sorted(&s, 0.75),
+            quantile_linear(&s, 0.25),
+            quantile_linear(&s, 0.5),
+            quantile_linear(&s, 0.75),
         );
         let iqr = q3 - q1;
         let lo = s

@@ -217,14 +217,14 @@ pub fn run_simulate(args: SimulateArgs) -> anyhow::Result<()> {
 
 /// `iart simulate --model`: the model decides, the therapist labels in shadow (see the flag's doc).
 fn simulate_closed_loop(sim: &SimSpec, model: &Path, args: &SimulateArgs) -> anyhow::Result<()> {
-    use crate::experiments::closed_loop::{self, LoopMode};
+    use super::closed_loop::{self, LoopMode};
     let policy = iart_infer::load_policy(model, iart_model::Backend::Native)
         .with_context(|| format!("loading --model {}", model.display()))?;
     let mut world = super::world_of(sim, None)?;
     let run = closed_loop::run(policy.as_ref(), &mut world, sim.seconds, LoopMode::Assist)
         .with_context(|| format!("running {} in the loop", model.display()))?;
     let mut side = super::sidecar(sim, &run.rows);
-    side.mode = "assist".into();
+    side.mode = iart_data::recording::SessionMode::Assist;
     side.model = policy.id().to_string();
     side.model_requested = model.display().to_string();
     side.extra

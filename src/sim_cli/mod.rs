@@ -4,6 +4,8 @@
 //! in demonstrate mode. [`simulate_rows`] and [`sidecar`] are pure and deterministic for a seed; the only
 //! file access is [`load_curve`] (reading a curve CSV) and [`write_recording`]. `iart curves` and
 //! `iart simulate` ([`cli`]) are thin wrappers over these, and the experiments call them directly.
+//! [`closed_loop`] runs the same world with a real model deciding (and, in DAgger, the patient overriding):
+//! `iart simulate --model` and the experiments.
 //!
 //! # Decisions
 //! - Row mapping (demonstrate mode): `label` = 2 when the therapist's key is on, else 1; `assist` = the
@@ -14,6 +16,7 @@
 //!   runs with the same flags byte-identical, CSV and JSON.
 
 pub mod cli;
+pub mod closed_loop;
 
 use std::path::{Path, PathBuf};
 
@@ -25,7 +28,7 @@ use iart_core::sim::{
 };
 use serde_json::{json, Map, Value};
 
-use iart_data::recording::{Row, Sidecar};
+use iart_data::recording::{Ended, Row, SessionMode, Sidecar};
 
 use iart_data::recording;
 
@@ -205,14 +208,14 @@ pub fn sidecar(spec: &SimSpec, rows: &[Row]) -> Sidecar {
         ),
         client: "iart simulate".to_string(),
         patient: format!("sim-s{}", spec.subject),
-        mode: "demonstrate".to_string(),
+        mode: SessionMode::Demonstrate,
         model_requested: String::new(),
         model: String::new(),
         started_utc: "1970-01-01T00:00:00Z".to_string(),
         started_unix: 0.0,
         samples: rows.len() as u64,
         seq_gaps: 0,
-        ended: "bye".to_string(),
+        ended: Ended::Bye,
         extra,
     }
 }

@@ -4,11 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use iart::experiments::closed_loop::{self, LoopMode};
 use iart::registry::Registry;
+use iart::sim_cli::closed_loop::{self, LoopMode};
 use iart::sim_cli::{self, CurveSpec, SimSpec};
 use iart_core::sim::{therapist_by_name, OverrideKey, OverrideRule, Subject, World, WorldConfig};
-use iart_data::recording::{Row, Sidecar};
+use iart_data::recording::{Ended, Row, Sidecar};
 use iart_model::Backend;
 use iart_train as train;
 use iart_train::TrainConfig;
@@ -46,14 +46,14 @@ pub fn sidecar(patient: &str, mode: &str, session: &str, rows: usize) -> Sidecar
         session: session.into(),
         client: "test".into(),
         patient: patient.into(),
-        mode: mode.into(),
+        mode: mode.parse().unwrap(),
         model_requested: String::new(),
         model: "test-model".into(),
         started_utc: "1970-01-01T00:00:00Z".into(),
         started_unix: 0.0,
         samples: rows as u64,
         seq_gaps: 0,
-        ended: "bye".into(),
+        ended: Ended::Bye,
         extra: Default::default(),
     }
 }

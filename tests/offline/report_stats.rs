@@ -1,7 +1,8 @@
 //! The t-tests against values worked out by hand (closed forms of Student's t for 2 degrees of freedom:
 //! two-sided p = 1 − |t|/√(2 + t²)).
 
-use iart::report::stats::{mean_var, paired_t, quantile_sorted, welch_t, BoxStats};
+use iart::report::stats::{mean_var, paired_t, welch_t, BoxStats};
+use iart_core::stats::quantile_linear;
 
 #[test]
 fn paired_t_matches_the_hand_computation() {
@@ -60,7 +61,7 @@ fn the_papers_realtime_test_reproduces() {
 #[test]
 fn box_stats_quartiles() {
     let s = [1.0, 2.0, 3.0, 4.0, 5.0, 100.0];
-    assert_eq!(quantile_sorted(&s, 0.5), 3.5);
+    assert_eq!(quantile_linear(&s, 0.5), 3.5);
     let b = BoxStats::of(&s).unwrap();
     assert_eq!((b.q1, b.median, b.q3), (2.25, 3.5, 4.75));
     assert_eq!(b.hi, 5.0, "100 is an outlier beyond 1.5 IQR");

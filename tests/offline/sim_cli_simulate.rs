@@ -1,5 +1,5 @@
 //! `iart simulate` and `iart curves` through the real binary: determinism for a seed, the recording
-//! format read back by `iart::recording`, the sidecar, curve export / curve files, and bad input.
+//! format read back by `iart_data::recording`, the sidecar, curve export / curve files, and bad input.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -116,7 +116,7 @@ fn recording_is_in_the_server_format_in_demonstrate_mode() {
     let side: Sidecar =
         serde_json::from_str(&std::fs::read_to_string(recording::sidecar_path(&p)).unwrap())
             .unwrap();
-    assert_eq!(side.mode, "demonstrate");
+    assert_eq!(side.mode, iart_data::recording::SessionMode::Demonstrate);
     assert_eq!(side.patient, "sim-s9");
     assert_eq!(side.samples, 900);
     assert_eq!(side.extra["curve"], "helix");
@@ -365,7 +365,7 @@ fn a_model_in_the_loop_decides_and_the_therapist_labels_in_shadow() {
     let side: Sidecar =
         serde_json::from_str(&std::fs::read_to_string(recording::sidecar_path(&a)).unwrap())
             .unwrap();
-    assert_eq!(side.mode, "assist");
+    assert_eq!(side.mode, iart_data::recording::SessionMode::Assist);
     assert!(side.model.starts_with("default@"), "{}", side.model);
     let rows = recording::read_file(&a).unwrap().rows;
     assert_eq!(rows.len(), 300);

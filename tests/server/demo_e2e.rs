@@ -74,13 +74,15 @@ fn check_recording(report: &DemoReport, rows: &[Row]) {
         rows.len()
     );
     for (r, s) in rows.iter().zip(&played.samples) {
-        assert_eq!(r.seq, s.seq);
-        assert_eq!(r.assist == 1, s.assist);
+        // What the harness sent and was answered is the row the server recorded (the shadow label as
+        // 2 on / 1 off), field for field.
+        let h = &s.row;
         assert_eq!(
-            r.label,
-            if s.label_on { 2 } else { 1 },
-            "shadow label recorded as 2 on / 1 off"
+            (r.seq, r.label, r.assist, r.source),
+            (h.seq, h.label, h.assist, h.source)
         );
+        assert_eq!(r.features.map(f32::to_bits), h.features.map(f32::to_bits));
+        assert_eq!(r.p_assist.to_bits(), h.p_assist.to_bits(), "seq {}", r.seq);
     }
     assert!(
         rows.windows(2).all(|w| w[1].seq > w[0].seq),

@@ -3,7 +3,7 @@
 
 use crate::server_util;
 
-use iart_data::recording::{read_file, Sidecar};
+use iart_data::recording::{read_file, Ended, Sidecar};
 use iart_protocol::{Message, Mode};
 use server_util::*;
 
@@ -112,12 +112,12 @@ async fn a_session_killed_with_its_server_is_marked_crashed_at_the_next_start() 
     );
     child.kill().unwrap();
     child.wait().unwrap();
-    assert_eq!(sidecar_of(&csv).ended, "open", "nobody closed it");
+    assert_eq!(sidecar_of(&csv).ended, Ended::Open, "nobody closed it");
     assert!(!iart_data::recording::recording_in_progress(&csv));
 
     // The next server marks it crashed with the rows that reached the disk.
     let srv = start(fx.config()).await;
-    assert!(eventually(|| sidecar_of(&csv).ended == "crashed").await);
+    assert!(eventually(|| sidecar_of(&csv).ended == Ended::Crashed).await);
     let side = sidecar_of(&csv);
     assert_eq!((side.ended.as_str(), side.samples), ("crashed", 12));
     assert_eq!(side.extra["torn_tail"], false);
@@ -128,12 +128,12 @@ async fn a_session_killed_with_its_server_is_marked_crashed_at_the_next_start() 
     assert!(iart_server::storage::recover_crashed(&fx.data)
         .unwrap()
         .is_empty());
-    assert_eq!(sidecar_of(&live_csv).ended, "open");
+    assert_eq!(sidecar_of(&live_csv).ended, Ended::Open);
     let err = iart::dagger::gather(&fx.data, "p2", 5, 20.0, 0.3)
         .err()
         .unwrap()
         .to_string();
     assert!(err.contains("1 still being recorded"), "{err}");
     srv.shutdown().await;
-    assert_eq!(sidecar_of(&live_csv).ended, "shutdown");
+    assert_eq!(sidecar_of(&live_csv).ended, Ended::Shutdown);
 }

@@ -461,13 +461,9 @@ impl Normalizer {
             .map(|s| s[RC_INDEX])
             .filter(|v| v.is_finite() && *v > 0.0)
             .collect();
-        let rc_max = if rcs.is_empty() {
-            RC_MAX_FALLBACK
-        } else {
-            rcs.sort_by(f32::total_cmp);
-            let rank = ((RC_PERCENTILE / 100.0) * rcs.len() as f64).ceil() as usize;
-            rcs[rank.clamp(1, rcs.len()) - 1]
-        };
+        rcs.sort_by(f32::total_cmp);
+        let rc_max =
+            iart_core::stats::nearest_rank(&rcs, RC_PERCENTILE / 100.0).unwrap_or(RC_MAX_FALLBACK);
         let mut sum = [0.0f64; 7];
         let mut sq = [0.0f64; 7];
         let mut n = 0usize;

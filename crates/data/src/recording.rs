@@ -321,6 +321,100 @@ pub fn read_file(path: &Path) -> Result<Recording, RecordingError> {
     parse_str(path, &text)
 }
 
+/// A session's mode as the sidecar names it (the HELLO mode of `iart_protocol::Mode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SessionMode {
+    /// The therapist decides with a key: training data (χ).
+    Demonstrate,
+    /// The model decides; `label` is the therapist's shadow key.
+    Assist,
+    /// The model decides unless the patient overrides: overrides are χ_o.
+    Dagger,
+}
+
+impl SessionMode {
+    /// The sidecar's word for it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SessionMode::Demonstrate => "demonstrate",
+            SessionMode::Assist => "assist",
+            SessionMode::Dagger => "dagger",
+        }
+    }
+}
+
+impl std::fmt::Display for SessionMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for SessionMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "demonstrate" => Ok(SessionMode::Demonstrate),
+            "assist" => Ok(SessionMode::Assist),
+            "dagger" => Ok(SessionMode::Dagger),
+            other => Err(format!(
+                "unknown mode {other:?} (expected demonstrate, assist or dagger)"
+            )),
+        }
+    }
+}
+
+impl From<iart_protocol::Mode> for SessionMode {
+    fn from(m: iart_protocol::Mode) -> Self {
+        match m {
+            iart_protocol::Mode::Demonstrate => SessionMode::Demonstrate,
+            iart_protocol::Mode::Assist => SessionMode::Assist,
+            iart_protocol::Mode::Dagger => SessionMode::Dagger,
+        }
+    }
+}
+
+/// How a session ended, the sidecar's `ended`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Ended {
+    /// Still running (or its server died: see [`recording_in_progress`]).
+    Open,
+    /// The client said BYE.
+    Bye,
+    /// The peer closed the connection.
+    Disconnect,
+    /// A fatal ERROR closed it.
+    Error,
+    /// Nothing arrived, or the peer stopped reading, for the idle timeout.
+    Idle,
+    /// The server shut down.
+    Shutdown,
+    /// Left `open` by a server that died; marked so by the next one to start.
+    Crashed,
+}
+
+impl Ended {
+    /// The sidecar's word for it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Ended::Open => "open",
+            Ended::Bye => "bye",
+            Ended::Disconnect => "disconnect",
+            Ended::Error => "error",
+            Ended::Idle => "idle",
+            Ended::Shutdown => "shutdown",
+            Ended::Crashed => "crashed",
+        }
+    }
+}
+
+impl std::fmt::Display for Ended {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// The JSON sidecar written next to each CSV (`<name>.json`): who, what, when, with which model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sidecar {
@@ -329,7 +423,7 @@ pub struct Sidecar {
     pub client: String,
     pub patient: String,
     /// `demonstrate`, `assist` or `dagger`.
-    pub mode: String,
+    pub mode: SessionMode,
     /// The model asked for in HELLO (empty = current/default).
     pub model_requested: String,
     /// The id of the model that served the session.
@@ -342,9 +436,8 @@ pub struct Sidecar {
     pub samples: u64,
     /// Gaps in `seq` seen (recorded, not rejected).
     pub seq_gaps: u64,
-    /// How the session ended: `bye`, `disconnect`, `error`, `idle`, `shutdown`, `crashed` (marked by the
-    /// next server to start), or `open` while running.
-    pub ended: String,
+    /// How the session ended (`open` while it runs).
+    pub ended: Ended,
     /// Free-form extras (the simulator's subject, curve, therapist, seed...).
     #[serde(default, skip_serializing_if = "serde_json::Map::is_empty")]
     pub extra: serde_json::Map<String, serde_json::Value>,
@@ -377,11 +470,6 @@ pub fn read_sidecar(csv: &Path) -> Result<Option<Sidecar>, RecordingError> {
     }
 }
 
-/// `ended` of a session whose server died before closing it, set when the next server starts.
-pub const ENDED_CRASHED: &str = "crashed";
-/// `ended` while a session is running.
-pub const ENDED_OPEN: &str = "open";
-
 /// Whether a process is still writing the recording `csv`: the server holds an exclusive advisory lock
 /// on every CSV it has open (`std::fs::File::lock`), which the OS releases when the process ends, however
 /// it ends. A sidecar that says `open` on an unlocked CSV belongs to a server that crashed.
@@ -390,6 +478,31 @@ pub fn recording_in_progress(csv: &Path) -> bool {
         Ok(f) => matches!(f.try_lock(), Err(std::fs::TryLockError::WouldBlock)),
         Err(_) => false,
     }
+}
+
+/// The recordings of `patient`: `<data_dir>/<patient>/*.csv`, sorted by name (none when the folder does
+/// not exist).
+pub fn patient_recordings(data_dir: &Path, patient: &str) -> Result<Vec<PathBuf>, RecordingError> {
+    let dir = data_dir.join(patient);
+    let mut out = Vec::new();
+    match std::fs::read_dir(&dir) {
+        Ok(rd) => {
+            for e in rd {
+                let e = e.map_err(|source| RecordingError::Io {
+                    path: dir.clone(),
+                    source,
+                })?;
+                let p = e.path();
+                if p.extension().is_some_and(|x| x == "csv") && p.is_file() {
+                    out.push(p);
+                }
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(source) => return Err(RecordingError::Io { path: dir, source }),
+    }
+    out.sort();
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -406,22 +519,35 @@ mod tests {
             session: "s".into(),
             client: "test".into(),
             patient: "p1".into(),
-            mode: "assist".into(),
+            mode: SessionMode::Assist,
             model_requested: String::new(),
             model: "m@1".into(),
             started_utc: "1970-01-01T00:00:00Z".into(),
             started_unix: 0.0,
             samples: 3,
             seq_gaps: 0,
-            ended: "bye".into(),
+            ended: Ended::Bye,
             extra: serde_json::Map::new(),
         };
-        std::fs::write(sidecar_path(&csv), serde_json::to_string(&side).unwrap()).unwrap();
+        let text = serde_json::to_string(&side).unwrap();
+        assert!(
+            text.contains("\"mode\":\"assist\"") && text.contains("\"ended\":\"bye\""),
+            "the enums keep the sidecar's words: {text}"
+        );
+        std::fs::write(sidecar_path(&csv), &text).unwrap();
         assert_eq!(read_sidecar(&csv).unwrap(), Some(side));
         std::fs::write(sidecar_path(&csv), "{\"protocol_version\": 1").unwrap();
         let e = read_sidecar(&csv).unwrap_err();
         assert!(matches!(e, RecordingError::Sidecar { .. }), "{e:?}");
         assert!(e.to_string().contains("s.json"), "{e}");
+        for (from, to) in [("\"assist\"", "\"teach\""), ("\"bye\"", "\"gone\"")] {
+            std::fs::write(sidecar_path(&csv), text.replace(from, to)).unwrap();
+            let e = read_sidecar(&csv).unwrap_err().to_string();
+            assert!(
+                e.contains("s.json") && e.contains(&to[1..to.len() - 1]),
+                "{e}"
+            );
+        }
     }
 
     fn row(seq: u32) -> Row {

@@ -63,7 +63,7 @@ pub mod keys {
     ];
 }
 
-/// Writes the model to `path` (see the module docs of [`crate::model`] for the format).
+/// Writes the model to `path` (see the crate docs for the format).
 pub fn write_onnx(path: &Path, weights: &LstmWeights, meta: &ModelMeta) -> Result<(), ModelError> {
     let bytes = build(path, weights, meta)?;
     std::fs::write(path, bytes).map_err(|source| ModelError::Write {

@@ -1,7 +1,7 @@
 //! One assist-server connection, from accept to close: the only code of the server that reads and writes a
 //! socket. It frames the stream with [`IartCodec`], runs the HELLO handshake, feeds STATEs through the pure
 //! [`Session`], waits for the batching inference worker, writes DECISIONs and ERRORs in order, keeps the
-//! recording flushed, and closes it on every way a connection can end (see the rules in `server/mod.rs`).
+//! recording flushed, and closes it on every way a connection can end (see the rules in the crate docs, `lib.rs`).
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -24,7 +24,7 @@ use super::session::{Accepted, Session};
 use super::storage::{new_session_id, SessionRecording};
 use super::Shared;
 use iart_data::layout::validate_patient;
-use iart_data::recording::{Row, Sidecar};
+use iart_data::recording::{Ended, Row, Sidecar};
 use iart_data::time::rfc3339;
 
 /// How long a closing connection waits for the peer to close after our last frame.
@@ -58,28 +58,6 @@ async fn send_bounded(
             Ok(Err(_)) => Err(SendStop::Lost),
             Err(_) => Err(SendStop::Stuck),
         },
-    }
-}
-
-/// Why a connection ended; the sidecar's `ended`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum End {
-    Bye,
-    Disconnect,
-    Error,
-    Idle,
-    Shutdown,
-}
-
-impl End {
-    fn as_str(self) -> &'static str {
-        match self {
-            End::Bye => "bye",
-            End::Disconnect => "disconnect",
-            End::Error => "error",
-            End::Idle => "idle",
-            End::Shutdown => "shutdown",
-        }
     }
 }
 
@@ -191,11 +169,11 @@ pub(crate) async fn serve(
         };
         let msg = match event {
             Event::Frame(m) => m,
-            Event::Shutdown => break End::Shutdown,
-            Event::Closed => break End::Disconnect,
+            Event::Shutdown => break Ended::Shutdown,
+            Event::Closed => break Ended::Disconnect,
             Event::Idle => {
                 debug!(%peer, "idle timeout");
-                break End::Idle;
+                break Ended::Idle;
             }
             Event::Tick => {
                 if let Some(rec) = active.as_mut().and_then(|a| a.rec.as_mut()) {
@@ -216,11 +194,11 @@ pub(crate) async fn serve(
                 Some(m) => {
                     warn!(%peer, "malformed input: {e}");
                     let _ = time::timeout(limit, framed.send(Message::Error(m))).await;
-                    break End::Error;
+                    break Ended::Error;
                 }
                 None => {
                     debug!(%peer, "connection lost: {e}");
-                    break End::Disconnect;
+                    break Ended::Disconnect;
                 }
             },
         };
@@ -291,7 +269,7 @@ pub(crate) async fn serve(
                     .as_ref()
                     .map(|r| r.relative().to_string())
                     .unwrap_or_default();
-                match close_recording(a, End::Bye).await {
+                match close_recording(a, Ended::Bye).await {
                     Ok(()) => {
                         let ack = ByeAck {
                             samples: samples.min(u32::MAX as u64) as u32,
@@ -335,13 +313,13 @@ pub(crate) async fn serve(
             Ok(()) => {}
             Err(SendStop::Lost) => {
                 debug!(%peer, "write failed");
-                break End::Disconnect;
+                break Ended::Disconnect;
             }
             Err(SendStop::Stuck) => {
                 debug!(%peer, "peer stopped reading: closed after {limit:?}");
-                break End::Idle;
+                break Ended::Idle;
             }
-            Err(SendStop::Shutdown) => break End::Shutdown,
+            Err(SendStop::Shutdown) => break Ended::Shutdown,
         }
     };
 
@@ -351,9 +329,10 @@ pub(crate) async fn serve(
         }
     }
     match end {
-        End::Error => linger_close(framed, true).await,
-        End::Idle | End::Shutdown => linger_close(framed, false).await,
-        End::Bye | End::Disconnect => {}
+        Ended::Error => linger_close(framed, true).await,
+        Ended::Idle | Ended::Shutdown => linger_close(framed, false).await,
+        // A connection never ends `open` or `crashed`: those are for sidecars the server did not close.
+        Ended::Bye | Ended::Disconnect | Ended::Open | Ended::Crashed => {}
     }
 }
 
@@ -365,10 +344,10 @@ async fn fatal(
     code: ErrorCode,
     seq: u32,
     text: impl Into<String>,
-) -> End {
+) -> Ended {
     let msg = Message::Error(ErrorMsg::new(code, seq, text));
     let _ = time::timeout(limit, framed.send(msg)).await;
-    End::Error
+    Ended::Error
 }
 
 /// Validates a HELLO and opens the session: model, recording, WELCOME. Errors carry the fatal code.
@@ -427,7 +406,7 @@ async fn open(
         session: id.clone(),
         client: h.client.clone(),
         patient: h.patient.clone(),
-        mode: mode.to_string(),
+        mode: mode.into(),
         model_requested: h.model.clone(),
         model: model.id().to_string(),
         started_utc: rfc3339(now),
@@ -437,7 +416,7 @@ async fn open(
             .as_secs_f64(),
         samples: 0,
         seq_gaps: 0,
-        ended: iart_data::recording::ENDED_OPEN.into(),
+        ended: Ended::Open,
         extra,
     };
     let data_dir = cfg.data_dir.clone();
@@ -511,7 +490,7 @@ async fn on_state(a: &mut Active, s: &State) -> std::io::Result<Message> {
 }
 
 /// Closes the recording (flush, fsync, sidecar) on a blocking thread and logs the session's close line.
-async fn close_recording(a: &mut Active, end: End) -> std::io::Result<()> {
+async fn close_recording(a: &mut Active, end: Ended) -> std::io::Result<()> {
     let Some(mut rec) = a.rec.take() else {
         return Ok(());
     };
@@ -526,7 +505,7 @@ async fn close_recording(a: &mut Active, end: End) -> std::io::Result<()> {
         side.extra
             .insert("model_failures".into(), a.model_failures.into());
     }
-    let result = tokio::task::spawn_blocking(move || rec.close(end.as_str()))
+    let result = tokio::task::spawn_blocking(move || rec.close(end))
         .await
         .unwrap_or_else(|e| Err(std::io::Error::other(format!("close task failed: {e}"))));
     info!(session = %a.id, patient = %a.patient, samples, gaps = a.session.gaps(),

@@ -12,7 +12,7 @@ use std::sync::OnceLock;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use iart_data::layout::atomic_write;
-use iart_data::recording::{sidecar_path, RecordingWriter, Row, Sidecar};
+use iart_data::recording::{sidecar_path, Ended, RecordingWriter, Row, Sidecar};
 use iart_data::time::compact_utc;
 
 /// A new session id `<UTC yyyymmddThhmmss>-<8 hex>`, unique within the process.
@@ -118,14 +118,14 @@ impl SessionRecording {
 
     /// Flushes, fsyncs the CSV and rewrites the sidecar with `samples`, `ended` and what the caller set.
     /// Blocking: run it on a blocking thread.
-    pub fn close(mut self, ended: &str) -> io::Result<()> {
+    pub fn close(mut self, ended: Ended) -> io::Result<()> {
         self.flush()?;
         self.writer
             .get_ref()
             .sync_all()
             .map_err(|e| self.named(e))?;
         self.sidecar.samples = self.writer.rows();
-        self.sidecar.ended = ended.to_string();
+        self.sidecar.ended = ended;
         let side = sidecar_path(&self.csv_path);
         write_sidecar(&side, &self.sidecar).map_err(|e| {
             io::Error::new(e.kind(), format!("cannot write {}: {e}", side.display()))
@@ -179,9 +179,7 @@ pub fn recover_crashed(data_dir: &Path) -> io::Result<Vec<Recovered>> {
                 continue;
             };
             let csv = side.with_extension("csv");
-            if sidecar.ended != iart_data::recording::ENDED_OPEN
-                || iart_data::recording::recording_in_progress(&csv)
-            {
+            if sidecar.ended != Ended::Open || iart_data::recording::recording_in_progress(&csv) {
                 continue;
             }
             let (samples, torn_tail) = match iart_data::recording::read_file(&csv) {
@@ -189,7 +187,7 @@ pub fn recover_crashed(data_dir: &Path) -> io::Result<Vec<Recovered>> {
                 Err(_) => (0, false),
             };
             sidecar.samples = samples;
-            sidecar.ended = iart_data::recording::ENDED_CRASHED.into();
+            sidecar.ended = Ended::Crashed;
             let now = SystemTime::now()
                 .duration_since(UNIX_EPOCH)
                 .map_or(0.0, |d| d.as_secs_f64());

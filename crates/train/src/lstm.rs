@@ -2,7 +2,7 @@
 //! exact backward pass (BPTT), the weighted-MSE loss on a sigmoid read-out, Keras-style initialisation and
 //! Adam. Pure: values in, values out, all buffers preallocated in a [`Workspace`] so a training step allocates
 //! nothing. The maths is ONNX's LSTM (gate order i, o, f, c; default sigmoid/tanh/tanh) followed by
-//! `p = σ(h_T · w_out + b_out)`, so trained parameters export to `iart::model` unchanged.
+//! `p = σ(h_T · w_out + b_out)`, so trained parameters export to `iart_model` unchanged.
 //!
 //! # Layout
 //! One flat parameter vector ([`Dims::n_params`]) holds, in order: `W [4H, I]`, `R [4H, H]`, `b [4H]`,

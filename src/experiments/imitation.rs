@@ -17,12 +17,14 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 use serde::Serialize;
 
-use super::metrics::{fmt_pct, Confusion, Metrics, Spread};
-use super::plot::{write_timeline_png, Timeline};
-use super::{evaluate, Baselines, EvalSet};
+use clap::Args;
+
+use crate::eval::metrics::{fmt_pct, Confusion, Metrics, Spread};
+use crate::eval::plot::{write_timeline_png, Timeline};
+use crate::eval::{evaluate, Baselines, EvalSet};
 use crate::sim_cli::{self, CurveSpec, SimSpec};
 use iart_data::recording::Row;
 use iart_model as model;
@@ -572,4 +574,76 @@ fn markdown(r: &ImitationReport, cfg: &ImitationConfig) -> String {
     s.push_str("Files per subject: `s<i>/demo.csv` (training demonstration), `s<i>/test.csv`, `s<i>/model.onnx`; \
                 all figures in `summary.json`.\n");
     s
+}
+
+/// Flags of `iart experiment imitation`.
+#[derive(Args, Debug, Clone)]
+pub struct ImitationArgs {
+    /// Base seed of the simulations and the training.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print the figures as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Output folder (recordings, models, plots, report.md, summary.json).
+    #[arg(long, default_value = "experiments/imitation")]
+    pub out: PathBuf,
+    /// Training preset (as `iart train --preset`): `generalise` (the default) or `paper`.
+    #[arg(long, value_enum, default_value = "generalise")]
+    pub preset: iart_train::Preset,
+    /// Training epochs (default: the preset's; the paper: 400).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Length of each demonstration and test recording (s).
+    #[arg(long, default_value_t = 120.0)]
+    pub seconds: f64,
+    /// Preset subjects to run, comma-separated (the paper: all nine).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6,7,8,9",
+          value_parser = clap::value_parser!(u32).range(1..=9))]
+    pub subjects: Vec<u32>,
+    /// LSTM units (default: the preset's; the paper: 100).
+    #[arg(long)]
+    pub hidden: Option<usize>,
+    /// Simulated therapist.
+    #[arg(long, default_value = "history")]
+    pub therapist: String,
+    /// The therapist also assists while the patient returns to the start.
+    #[arg(long)]
+    pub assist_returning: bool,
+    /// Worker threads for training (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Train without the rotation augmentation (`iart train --augment-rotation`), which is on by default
+    /// here as it is for the shipped default model: the paper's plain setting.
+    #[arg(long)]
+    pub no_augment_rotation: bool,
+}
+
+/// `iart experiment imitation`.
+pub fn run_cli(a: ImitationArgs) -> anyhow::Result<()> {
+    if a.out.is_file() {
+        bail!("--out {} is a file; give a folder", a.out.display());
+    }
+    let d = a.preset.config();
+    let cfg = ImitationConfig {
+        subjects: a.subjects.clone(),
+        seconds: a.seconds,
+        test_seconds: a.seconds,
+        seed: a.seed,
+        therapist: a.therapist.clone(),
+        assist_returning: a.assist_returning,
+        train: TrainConfig {
+            epochs: a.epochs.unwrap_or(d.epochs),
+            hidden: a.hidden.unwrap_or(d.hidden),
+            threads: a.threads.unwrap_or(d.threads),
+            augment_rotation: !a.no_augment_rotation,
+            ..d
+        },
+        out: a.out.clone(),
+        plots: !a.no_plots,
+    };
+    super::run_cli(a.json, &a.out, |log| run_imitation(&cfg, log), table)
 }
