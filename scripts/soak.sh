@@ -61,5 +61,4 @@ if len(warm) >= 2:
     print(f"after the first minute: {first / 1024:.1f} MiB -> {last / 1024:.1f} MiB "
           f"({(last - first) / 1024:+.1f} MiB), peak {peak / 1024:.1f} MiB")
 EOF
-ls "$OUT/data"/*/ | head -3 >/dev/null
 say "recordings: $(find "$OUT/data" -name '*.csv' | wc -l) CSVs in $OUT/data"
