@@ -1,5 +1,7 @@
-//! Graceful shutdown of the assist server over real sockets: in-flight sessions get their recordings
-//! flushed, fsynced and their sidecars closed with `ended: "shutdown"`, and `run` returns only then.
+//! The assist server's recordings at the ends of sessions, over real sockets: a graceful shutdown flushes,
+//! fsyncs and closes every open recording (`ended: "shutdown"`) before `run` returns; a server killed with
+//! SIGKILL leaves sessions the next one marks `crashed`; a recording that cannot grow (a full disk) ends
+//! its session with ERROR 9 and a sidecar that counts the rows that reached the disk.
 
 use crate::server_util;
 
@@ -71,32 +73,8 @@ fn sidecar_of(csv: &std::path::Path) -> Sidecar {
 async fn a_session_killed_with_its_server_is_marked_crashed_at_the_next_start() {
     let fx = fixture();
     // A real `iart serve` process, killed with SIGKILL in the middle of a session.
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_iart"))
-        .args(["serve", "--addr", &addr.to_string(), "--models"])
-        .arg(&fx.models)
-        .arg("--data")
-        .arg(&fx.data)
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut c = None;
-    for _ in 0..200 {
-        if let Ok(s) = tokio::net::TcpStream::connect(addr).await {
-            c = Some(tokio_util::codec::Framed::new(
-                s,
-                iart_protocol::IartCodec::new(),
-            ));
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-    }
-    let mut c = c.expect("iart serve did not come up");
+    let (mut child, addr) = serve_process(&fx, None);
+    let mut c = connect_when_up(addr).await;
     send(&mut c, Message::Hello(hello("p1", Mode::Demonstrate))).await;
     let Message::Welcome(w) = recv(&mut c).await else {
         panic!("no WELCOME")
@@ -110,8 +88,8 @@ async fn a_session_killed_with_its_server_is_marked_crashed_at_the_next_start() 
         iart_data::recording::recording_in_progress(&csv),
         "a live session's CSV is held"
     );
-    child.kill().unwrap();
-    child.wait().unwrap();
+    child.0.kill().unwrap();
+    child.0.wait().unwrap();
     assert_eq!(sidecar_of(&csv).ended, Ended::Open, "nobody closed it");
     assert!(!iart_data::recording::recording_in_progress(&csv));
 
@@ -136,4 +114,131 @@ async fn a_session_killed_with_its_server_is_marked_crashed_at_the_next_start() 
     assert!(err.contains("1 still being recorded"), "{err}");
     srv.shutdown().await;
     assert_eq!(sidecar_of(&live_csv).ended, Ended::Shutdown);
+}
+
+/// A real `iart serve` on a free loopback port over the fixture's directories. With `max_file_bytes` no file
+/// the server writes may grow beyond that size (`RLIMIT_FSIZE`, with `SIGXFSZ` ignored, so a write past it
+/// fails with EFBIG as one on a full disk fails with ENOSPC).
+fn serve_process(
+    fx: &Fixture,
+    max_file_bytes: Option<u64>,
+) -> (ServeProcess, std::net::SocketAddr) {
+    use std::os::unix::process::CommandExt;
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_iart"));
+    cmd.args(["serve", "--addr", &addr.to_string(), "--models"])
+        .arg(&fx.models)
+        .arg("--data")
+        .arg(&fx.data)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    if let Some(limit) = max_file_bytes {
+        // SAFETY: setrlimit and signal are async-signal-safe, and the closure touches nothing else.
+        unsafe {
+            cmd.pre_exec(move || {
+                let lim = libc::rlimit {
+                    rlim_cur: limit,
+                    rlim_max: limit,
+                };
+                if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+                Ok(())
+            });
+        }
+    }
+    (ServeProcess(cmd.spawn().unwrap()), addr)
+}
+
+/// An `iart serve` child process, killed when dropped, so that none outlives a failing test.
+struct ServeProcess(std::process::Child);
+
+impl Drop for ServeProcess {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A client connection to `addr`, retried while the server comes up (10 s at most).
+async fn connect_when_up(addr: std::net::SocketAddr) -> Conn {
+    for _ in 0..200 {
+        if let Ok(s) = tokio::net::TcpStream::connect(addr).await {
+            return tokio_util::codec::Framed::new(s, iart_protocol::IartCodec::new());
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    panic!("iart serve did not come up on {addr}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_that_cannot_grow_ends_with_error_9_keeping_every_row_that_reached_the_disk() {
+    let fx = fixture();
+    // No file may pass 32 KiB: a session's CSV fills up after a few hundred rows, as on a full disk.
+    let (child, addr) = serve_process(&fx, Some(32 << 10));
+    let mut other = connect_when_up(addr).await;
+    send(&mut other, Message::Hello(hello("p2", Mode::Demonstrate))).await;
+    let Message::Welcome(ow) = recv(&mut other).await else {
+        panic!("no WELCOME for the other session")
+    };
+    let sts: Vec<_> = (0..10).map(|k| st(k, 2)).collect();
+    assert_eq!(exchange(&mut other, &sts).await.len(), 10);
+
+    let mut c = connect_when_up(addr).await;
+    send(&mut c, Message::Hello(hello("p1", Mode::Demonstrate))).await;
+    let Message::Welcome(w) = recv(&mut c).await else {
+        panic!("no WELCOME")
+    };
+    let mut failed = None;
+    for k in 0..5_000u32 {
+        send(&mut c, Message::State(st(k, 1))).await;
+        match recv(&mut c).await {
+            Message::Decision(d) => assert_eq!(d.seq, k),
+            Message::Error(e) => {
+                failed = Some((k, e));
+                break;
+            }
+            other => panic!("expected DECISION or ERROR, got {other}"),
+        }
+    }
+    let (k, e) = failed.expect("5,000 rows never filled a 32 KiB file");
+    assert_eq!((e.code, e.fatal), (9, 1), "{e:?}");
+    assert!(e.message.contains("recording failed"), "{}", e.message);
+    assert!(k > 50, "the file took only {k} rows");
+    expect_closed(&mut c).await;
+
+    // The sidecar says what reached the disk: every row there is whole and in order, the count matches,
+    // and the session ended `error` with the write error named.
+    let csv = fx.data.join(format!("p1/{}.csv", w.session));
+    assert!(eventually(|| sidecar_of(&csv).ended == Ended::Error).await);
+    let side = sidecar_of(&csv);
+    let rec = read_file(&csv).unwrap();
+    assert!(!rec.rows.is_empty());
+    assert_eq!(side.samples, rec.rows.len() as u64);
+    assert!(rec.rows.iter().enumerate().all(|(i, r)| r.seq == i as u32));
+    assert!(std::fs::metadata(&csv).unwrap().len() <= 32 << 10);
+    let why = side.extra["write_error"].as_str().unwrap().to_string();
+    assert!(
+        why.contains("too large") && why.contains(&w.session),
+        "{why}"
+    );
+
+    // The other session carries on, and its recording is complete.
+    let more: Vec<_> = (10..20).map(|k| st(k, 2)).collect();
+    assert_eq!(exchange(&mut other, &more).await.len(), 10);
+    send(&mut other, Message::Bye).await;
+    let Message::ByeAck(ack) = recv(&mut other).await else {
+        panic!("no BYE_ACK")
+    };
+    assert_eq!(ack.samples, 20);
+    let ocsv = fx.data.join(format!("p2/{}.csv", ow.session));
+    assert_eq!(read_file(&ocsv).unwrap().rows.len(), 20);
+    assert_eq!(sidecar_of(&ocsv).ended, Ended::Bye);
+    drop(child);
 }

@@ -117,13 +117,27 @@ impl SessionRecording {
     }
 
     /// Flushes, fsyncs the CSV and rewrites the sidecar with `samples`, `ended` and what the caller set.
-    /// Blocking: run it on a blocking thread.
+    /// When the file cannot take the rest (a full disk, a file-size limit), the sidecar still gets
+    /// rewritten, with `ended: "error"`, the rows that did reach the disk (a torn last line not counted)
+    /// and the write error, and the error is returned. Blocking: run it on a blocking thread.
     pub fn close(mut self, ended: Ended) -> io::Result<()> {
-        self.flush()?;
-        self.writer
-            .get_ref()
-            .sync_all()
-            .map_err(|e| self.named(e))?;
+        let written = self
+            .flush()
+            .and_then(|()| self.writer.get_ref().sync_all().map_err(|e| self.named(e)));
+        if let Err(e) = written {
+            let (samples, torn_tail) = match iart_data::recording::read_file(&self.csv_path) {
+                Ok(r) => (r.rows.len() as u64, r.torn_tail),
+                Err(_) => (0, false),
+            };
+            self.sidecar.samples = samples;
+            self.sidecar.ended = Ended::Error;
+            let extra = &mut self.sidecar.extra;
+            extra.insert("write_error".into(), e.to_string().into());
+            extra.insert("torn_tail".into(), torn_tail.into());
+            // Best effort: the sidecar is small, but a disk that is full may refuse it too.
+            let _ = write_sidecar(&sidecar_path(&self.csv_path), &self.sidecar);
+            return Err(e);
+        }
         self.sidecar.samples = self.writer.rows();
         self.sidecar.ended = ended;
         let side = sidecar_path(&self.csv_path);
