@@ -8,7 +8,8 @@
 //! - `convert`: raw byte ↔ enum conversions (`Mode::try_from(u8)`, `ErrorCode::is_fatal`, …) and small
 //!   constructors such as [`ErrorMsg::new`] and [`Decision::new`].
 //! - `wire`: [`Message::encode`] (one whole frame) and [`Message::decode_body`] (one body).
-//! - [`codec`]: [`IartCodec`], the `Decoder`/`Encoder` for `Framed`, and [`ProtocolError`].
+//! - `codec` (the default feature `codec`): `IartCodec`, the `Decoder`/`Encoder` for `Framed`, and
+//!   `ProtocolError`.
 //! - [`error`]: [`DecodeError`], [`EncodeError`], [`UnknownValue`].
 //!
 //! # Design decisions
@@ -19,12 +20,14 @@
 //! decode/encode round trip unchanged. The full list is in `protocol/README.md`, "Decisions", and the
 //! golden vectors in `protocol/vectors/` pin the bytes.
 
+#[cfg(feature = "codec")]
 pub mod codec;
 mod convert;
 pub mod error;
 pub mod message;
 mod wire;
 
+#[cfg(feature = "codec")]
 pub use codec::{IartCodec, ProtocolError};
 pub use error::{DecodeError, EncodeError, UnknownValue};
 pub use message::*;
