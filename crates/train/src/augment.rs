@@ -7,6 +7,7 @@
 //! one std, so rotating before or after the normalisation is the same. Pure: the rotation is a function of
 //! `(seed, step, window)`.
 
+use nalgebra::{Quaternion, UnitQuaternion};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
@@ -14,38 +15,26 @@ use iart_data::dataset::Normalizer;
 
 /// A uniformly random rotation (row-major), a pure function of its three keys.
 pub fn rotation(seed: u64, step: u64, window: u64) -> [[f32; 3]; 3] {
+    let [w, x, y, z] = quaternion(seed, step, window);
+    let r = UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z)).to_rotation_matrix();
+    std::array::from_fn(|row| std::array::from_fn(|col| r[(row, col)] as f32))
+}
+
+/// The unit quaternion `[w, x, y, z]` of [`rotation`].
+fn quaternion(seed: u64, step: u64, window: u64) -> [f64; 4] {
     let key = seed
         ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15)
         ^ window.wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
     let mut rng = Pcg64Mcg::seed_from_u64(key);
     // A uniform point of the unit 3-sphere (rejection from the cube) is a uniform unit quaternion.
-    let q = loop {
+    loop {
         let q: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
         let n2: f64 = q.iter().map(|v| v * v).sum();
         if n2 > 1e-6 && n2 <= 1.0 {
             let n = n2.sqrt();
             break q.map(|v| v / n);
         }
-    };
-    let [w, x, y, z] = q;
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
-    .map(|r| r.map(|v| v as f32))
+    }
 }
 
 /// `norm` with the error vector's components given mean 0 and their common RMS as std, so that the
@@ -105,6 +94,32 @@ mod tests {
         let mean = first_rows.iter().sum::<f32>() / first_rows.len() as f32;
         assert!(mean.abs() < 0.15, "mean of R00 {mean}");
         assert!(first_rows.iter().any(|v| *v < -0.5) && first_rows.iter().any(|v| *v > 0.5));
+    }
+
+    #[test]
+    fn the_matrix_turns_a_vector_as_its_quaternion_does() {
+        // q ⊗ (0, v) ⊗ q̄ by hand (Hamilton product), independent of nalgebra: pins that the matrix is the
+        // active rotation of the quaternion drawn, row-major.
+        let mul = |a: [f64; 4], b: [f64; 4]| {
+            [
+                a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+                a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+                a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+                a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+            ]
+        };
+        for w in 0..20 {
+            let q = quaternion(11, 5, w);
+            let conj = [q[0], -q[1], -q[2], -q[3]];
+            let r = rotation(11, 5, w);
+            for v in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.3, -2.0, 0.7]] {
+                let turned = mul(mul(q, [0.0, v[0], v[1], v[2]]), conj);
+                for (row, want) in r.iter().zip(&turned[1..]) {
+                    let got: f64 = row.iter().zip(&v).map(|(a, b)| f64::from(*a) * b).sum();
+                    assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -76,7 +76,9 @@ pub fn assert_training_allocates_nothing(kernel: Kernel, what: &str) {
         weights: &ds.weights,
         train: &train,
         val: &[],
-        rotate_seed: None,
+        // With the rotation augmentation on: its per-window rotation (nalgebra's stack matrices) must not
+        // allocate either.
+        rotate_seed: Some(7),
     };
     let count = |epochs: usize| {
         let s = FitSettings {
