@@ -334,6 +334,13 @@ pub enum SessionMode {
 }
 
 impl SessionMode {
+    /// Every mode.
+    pub const ALL: [SessionMode; 3] = [
+        SessionMode::Demonstrate,
+        SessionMode::Assist,
+        SessionMode::Dagger,
+    ];
+
     /// The sidecar's word for it.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -353,14 +360,10 @@ impl std::fmt::Display for SessionMode {
 impl std::str::FromStr for SessionMode {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "demonstrate" => Ok(SessionMode::Demonstrate),
-            "assist" => Ok(SessionMode::Assist),
-            "dagger" => Ok(SessionMode::Dagger),
-            other => Err(format!(
-                "unknown mode {other:?} (expected demonstrate, assist or dagger)"
-            )),
-        }
+        SessionMode::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| format!("unknown mode {s:?} (expected demonstrate, assist or dagger)"))
     }
 }
 

@@ -5,18 +5,9 @@
 //! drains up to `max_batch` pending windows from every session, makes one `predict` call per model among
 //! them, and answers each request through a oneshot channel.
 //!
-//! # Resolution rules
-//! - Empty `model`: `models/<patient>/current` (a text file whose first line names a model file in that
-//!   directory, e.g. `v3.onnx`) if it exists, else `models/default.onnx`.
-//! - Non-empty `model`: one or two `/`-separated components (`default`, `p01/v2`, `p01/v2.onnx`), each of
-//!   `[A-Za-z0-9_-][A-Za-z0-9_.-]*`, so neither `..`, absolute paths nor backslashes can appear; `.onnx` is
-//!   appended when the last component has no extension. The canonical path must stay inside the canonical
-//!   models directory (a symlink pointing out of it is refused).
-//! - The shipped default model is also built into the binary ([`EMBEDDED_DEFAULT`], the bytes of
-//!   `models/default.onnx` at build time): where `models/default.onnx` is absent, the default resolves to
-//!   it, so `iart serve` and `iart demo` work from any folder and after `cargo install`. A file in the
-//!   models directory always wins; `iart serve --no-embedded-default` refuses instead.
-//! - Every failure is a message for ERROR 3; nothing is ever invented in place of a missing model.
+//! Which file serves a HELLO is `iart_data::layout`'s rule ([`resolve_with`]); the cache serves
+//! [`EMBEDDED_DEFAULT`] where the models directory has no default, unless `iart serve
+//! --no-embedded-default` turns that off.
 
 use std::borrow::Cow;
 use std::collections::HashMap;

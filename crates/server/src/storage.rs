@@ -125,15 +125,10 @@ impl SessionRecording {
             .flush()
             .and_then(|()| self.writer.get_ref().sync_all().map_err(|e| self.named(e)));
         if let Err(e) = written {
-            let (samples, torn_tail) = match iart_data::recording::read_file(&self.csv_path) {
-                Ok(r) => (r.rows.len() as u64, r.torn_tail),
-                Err(_) => (0, false),
-            };
-            self.sidecar.samples = samples;
-            self.sidecar.ended = Ended::Error;
-            let extra = &mut self.sidecar.extra;
-            extra.insert("write_error".into(), e.to_string().into());
-            extra.insert("torn_tail".into(), torn_tail.into());
+            count_rows_on_disk(&mut self.sidecar, &self.csv_path, Ended::Error);
+            self.sidecar
+                .extra
+                .insert("write_error".into(), e.to_string().into());
             // Best effort: the sidecar is small, but a disk that is full may refuse it too.
             let _ = write_sidecar(&sidecar_path(&self.csv_path), &self.sidecar);
             return Err(e);
@@ -141,21 +136,28 @@ impl SessionRecording {
         self.sidecar.samples = self.writer.rows();
         self.sidecar.ended = ended;
         let side = sidecar_path(&self.csv_path);
-        write_sidecar(&side, &self.sidecar).map_err(|e| {
-            io::Error::new(e.kind(), format!("cannot write {}: {e}", side.display()))
-        })?;
-        // fsync the directory so the new names survive a crash too (best effort: not all systems allow it).
-        if let Some(dir) = self.csv_path.parent() {
-            if let Ok(d) = File::open(dir) {
-                let _ = d.sync_all();
-            }
-        }
-        Ok(())
+        // The atomic write fsyncs the directory too, so the CSV's and the sidecar's names survive a crash.
+        write_sidecar(&side, &self.sidecar)
+            .map_err(|e| io::Error::new(e.kind(), format!("cannot write {}: {e}", side.display())))
     }
 
     fn named(&self, e: io::Error) -> io::Error {
         io::Error::new(e.kind(), format!("{}: {e}", self.csv_path.display()))
     }
+}
+
+/// Sets the sidecar of a recording its server could not finish (`ended`: `error` or `crashed`) from what is
+/// on disk: `samples` = the whole rows in `csv` (a torn last line not counted; 0 if it cannot be read), and
+/// `extra.torn_tail`. Returns both.
+fn count_rows_on_disk(sidecar: &mut Sidecar, csv: &Path, ended: Ended) -> (u64, bool) {
+    let (samples, torn_tail) = match iart_data::recording::read_file(csv) {
+        Ok(rec) => (rec.rows.len() as u64, rec.torn_tail),
+        Err(_) => (0, false),
+    };
+    sidecar.samples = samples;
+    sidecar.ended = ended;
+    sidecar.extra.insert("torn_tail".into(), torn_tail.into());
+    (samples, torn_tail)
 }
 
 /// A session recovered by [`recover_crashed`].
@@ -196,17 +198,11 @@ pub fn recover_crashed(data_dir: &Path) -> io::Result<Vec<Recovered>> {
             if sidecar.ended != Ended::Open || iart_data::recording::recording_in_progress(&csv) {
                 continue;
             }
-            let (samples, torn_tail) = match iart_data::recording::read_file(&csv) {
-                Ok(rec) => (rec.rows.len() as u64, rec.torn_tail),
-                Err(_) => (0, false),
-            };
-            sidecar.samples = samples;
-            sidecar.ended = Ended::Crashed;
+            let (samples, torn_tail) = count_rows_on_disk(&mut sidecar, &csv, Ended::Crashed);
             let now = SystemTime::now()
                 .duration_since(UNIX_EPOCH)
                 .map_or(0.0, |d| d.as_secs_f64());
             sidecar.extra.insert("recovered_unix".into(), now.into());
-            sidecar.extra.insert("torn_tail".into(), torn_tail.into());
             write_sidecar(&side, &sidecar)?;
             out.push(Recovered {
                 csv,
