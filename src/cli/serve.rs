@@ -9,6 +9,7 @@ use anyhow::Context;
 use clap::Args;
 
 use iart_model::Backend;
+use iart_server::tls::{ServerTls, TlsFiles};
 use iart_server::{run, ServerConfig};
 
 /// Parses a duration: `10`, `10s`, `2.5s`, `500ms`.
@@ -87,6 +88,20 @@ pub struct ServeArgs {
     /// Tokio worker threads (0 = one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Speak TLS (1.3, or 1.2 for clients that cannot, such as Unity's): the server's certificate chain,
+    /// PEM, leaf first. Needs --tls-key.
+    #[arg(long, value_name = "PEM", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The private key of --tls-cert (PEM: PKCS#8, PKCS#1 or SEC1).
+    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Mutual TLS: CA certificates (PEM) a client's certificate must chain to; clients without one are
+    /// refused in the handshake.
+    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    pub tls_client_ca: Option<PathBuf>,
+    /// Refuse TLS 1.2: only clients that speak TLS 1.3 get in (Unity's SslStream does not).
+    #[arg(long, requires = "tls_cert")]
+    pub tls13_only: bool,
 }
 
 impl ServeArgs {
@@ -114,6 +129,18 @@ impl ServeArgs {
             }
             None => env(TOKEN_ENV).filter(|t| !t.trim().is_empty()),
         };
+        let tls = match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => Some(
+                ServerTls::from_files(&TlsFiles {
+                    cert: cert.clone(),
+                    key: key.clone(),
+                    client_ca: self.tls_client_ca.clone(),
+                    tls13_only: self.tls13_only,
+                })
+                .context("--tls-cert/--tls-key/--tls-client-ca")?,
+            ),
+            _ => None,
+        };
         anyhow::ensure!(self.max_sessions >= 1, "--max-sessions must be at least 1");
         anyhow::ensure!(self.max_batch >= 1, "--max-batch must be at least 1");
         anyhow::ensure!(
@@ -132,6 +159,7 @@ impl ServeArgs {
             inference_threads: self.inference_threads,
             model_cache_bytes: self.model_cache_mb << 20,
             embedded_default: !self.no_embedded_default,
+            tls,
             ..ServerConfig::default()
         })
     }
@@ -140,6 +168,13 @@ impl ServeArgs {
 /// `iart serve`: builds the runtime, binds `--addr`, serves until SIGINT/SIGTERM.
 pub fn run_serve(args: ServeArgs) -> anyhow::Result<()> {
     let config = args.config()?;
+    if config.tls.is_none() && !args.addr.ip().is_loopback() {
+        tracing::warn!(
+            "listening on {} without TLS: states, decisions and the token cross the network in the \
+             clear (give --tls-cert and --tls-key)",
+            args.addr
+        );
+    }
     let mut rt = tokio::runtime::Builder::new_multi_thread();
     rt.enable_all();
     if args.threads > 0 {
@@ -198,6 +233,48 @@ mod tests {
         let missing = parse(&["--token-file", "/nonexistent/t"]).unwrap().a;
         let err = format!("{:#}", missing.config_with_env(|_| None).unwrap_err());
         assert!(err.contains("/nonexistent/t"), "{err}");
+    }
+
+    #[test]
+    fn tls_flags_come_in_pairs_and_a_file_that_is_not_pem_is_named() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct P {
+            #[command(flatten)]
+            a: ServeArgs,
+        }
+        let parse =
+            |argv: &[&str]| P::try_parse_from(std::iter::once("serve").chain(argv.iter().copied()));
+        assert!(
+            parse(&["--tls-cert", "c.pem"]).is_err(),
+            "a cert needs its key"
+        );
+        assert!(
+            parse(&["--tls-key", "k.pem"]).is_err(),
+            "a key needs its cert"
+        );
+        assert!(parse(&["--tls-client-ca", "ca.pem"]).is_err());
+        assert!(parse(&["--tls13-only"]).is_err());
+        let plain = parse(&[]).unwrap().a;
+        assert!(plain.config_with_env(|_| None).unwrap().tls.is_none());
+
+        let dir = tempfile::tempdir().unwrap();
+        let junk = dir.path().join("junk.pem");
+        std::fs::write(&junk, "not a certificate\n").unwrap();
+        let j = junk.to_str().unwrap();
+        let a = parse(&["--tls-cert", j, "--tls-key", j]).unwrap().a;
+        let err = format!("{:#}", a.config_with_env(|_| None).unwrap_err());
+        assert!(
+            err.contains("--tls-cert")
+                && err.contains("junk.pem")
+                && err.contains("no certificate"),
+            "{err}"
+        );
+        let a = parse(&["--tls-cert", "/nonexistent/c.pem", "--tls-key", j])
+            .unwrap()
+            .a;
+        let err = format!("{:#}", a.config_with_env(|_| None).unwrap_err());
+        assert!(err.contains("/nonexistent/c.pem"), "{err}");
     }
 
     #[test]

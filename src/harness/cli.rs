@@ -7,6 +7,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use iart_protocol::Mode;
+use iart_server::tls::{ClientTls, ClientTlsFiles};
 
 use super::load::{load, LoadOptions};
 use super::model_util::register_random_model;
@@ -66,6 +67,9 @@ pub struct ReplayArgs {
     /// Server address.
     #[arg(long, default_value = "127.0.0.1:5555")]
     pub addr: String,
+    /// TLS to the server.
+    #[command(flatten)]
+    pub tls: TlsArgs,
     /// Session mode.
     #[arg(long, value_enum, default_value = "assist")]
     pub mode: ModeArg,
@@ -101,6 +105,9 @@ pub struct LoadArgs {
     /// Server address.
     #[arg(long, default_value = "127.0.0.1:5555")]
     pub addr: String,
+    /// TLS to the server.
+    #[command(flatten)]
+    pub tls: TlsArgs,
     /// Session mode.
     #[arg(long, value_enum, default_value = "assist")]
     pub mode: ModeArg,
@@ -122,6 +129,60 @@ pub struct LoadArgs {
     /// The server's process id: report its CPU time per decision (read from /proc).
     #[arg(long)]
     pub server_pid: Option<u32>,
+}
+
+/// TLS flags of the harness's connections (`iart serve --tls-cert`).
+#[derive(Debug, Clone, Args)]
+pub struct TlsArgs {
+    /// Speak TLS, trusting the CA certificates in this PEM file for the server's certificate.
+    #[arg(long, value_name = "PEM")]
+    pub tls_ca: Option<PathBuf>,
+    /// The name the server's certificate must carry (default: the host part of --addr).
+    #[arg(long, requires = "tls_ca")]
+    pub tls_server_name: Option<String>,
+    /// Mutual TLS: this client's certificate chain (PEM). Needs --tls-client-key.
+    #[arg(
+        long,
+        value_name = "PEM",
+        requires = "tls_ca",
+        requires = "tls_client_key"
+    )]
+    pub tls_client_cert: Option<PathBuf>,
+    /// The private key of --tls-client-cert (PEM).
+    #[arg(long, value_name = "PEM", requires = "tls_client_cert")]
+    pub tls_client_key: Option<PathBuf>,
+}
+
+impl TlsArgs {
+    /// The connector, or `None` without --tls-ca.
+    pub fn client_tls(&self, addr: &str) -> anyhow::Result<Option<ClientTls>> {
+        let Some(ca) = &self.tls_ca else {
+            return Ok(None);
+        };
+        let server_name = match &self.tls_server_name {
+            Some(n) => n.clone(),
+            None => host_of(addr).to_string(),
+        };
+        let identity = self
+            .tls_client_cert
+            .clone()
+            .zip(self.tls_client_key.clone());
+        let files = ClientTlsFiles {
+            ca: ca.clone(),
+            server_name,
+            identity,
+            tls12_only: false,
+        };
+        Ok(Some(
+            ClientTls::from_files(&files).context("--tls-ca/--tls-client-cert")?,
+        ))
+    }
+}
+
+/// The host part of `host:port` or `[v6]:port`.
+fn host_of(addr: &str) -> &str {
+    let host = addr.rsplit_once(':').map_or(addr, |(h, _)| h);
+    host.trim_start_matches('[').trim_end_matches(']')
 }
 
 /// `iart harness make-models`.
@@ -180,6 +241,7 @@ pub fn run_harness(args: HarnessArgs) -> anyhow::Result<()> {
     match args.command {
         HarnessCommand::Replay(a) => {
             let opts = ReplayOptions {
+                tls: a.tls.client_tls(&a.addr)?,
                 addr: a.addr,
                 mode: a.mode.into(),
                 speed: a.speed,
@@ -197,6 +259,7 @@ pub fn run_harness(args: HarnessArgs) -> anyhow::Result<()> {
         }
         HarnessCommand::Load(a) => {
             let opts = LoadOptions {
+                tls: a.tls.client_tls(&a.addr)?,
                 addr: a.addr,
                 sessions: a.sessions,
                 rate_hz: a.rate,
@@ -256,5 +319,21 @@ pub fn run_harness(args: HarnessArgs) -> anyhow::Result<()> {
             );
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::host_of;
+
+    #[test]
+    fn the_tls_server_name_defaults_to_the_host_of_the_address() {
+        assert_eq!(host_of("127.0.0.1:5555"), "127.0.0.1");
+        assert_eq!(
+            host_of("assist.clinic.example:443"),
+            "assist.clinic.example"
+        );
+        assert_eq!(host_of("[::1]:5555"), "::1");
+        assert_eq!(host_of("localhost"), "localhost");
     }
 }

@@ -1,15 +1,22 @@
-//! A minimal protocol-v1 client over a real TCP socket, framed with the protocol crate's [`IartCodec`]:
-//! connect, HELLO → WELCOME, send and receive messages. The replay and load harnesses (and the tests) are
+//! A minimal protocol-v1 client over a real TCP socket (plain, or TLS through the server crate's
+//! [`ClientTls`]), framed with the protocol crate's [`IartCodec`]: connect, HELLO → WELCOME, send and receive
+//! messages. The replay and load harnesses (and the tests) are
 //! built on it; it hides nothing of the protocol, so a test can still send any frame it likes.
 
 use futures::stream::{SplitSink, SplitStream};
 use futures::{SinkExt, StreamExt};
 use iart_protocol::{ErrorMsg, Hello, IartCodec, Message, Mode, ProtocolError, Welcome, VERSION};
+use iart_server::tls::ClientTls;
+use tokio::io::{AsyncRead, AsyncWrite};
 use tokio::net::TcpStream;
 use tokio_util::codec::Framed;
 
+/// A connection's byte stream: plain TCP or TLS over it.
+pub trait Io: AsyncRead + AsyncWrite + Send + Unpin {}
+impl<T: AsyncRead + AsyncWrite + Send + Unpin> Io for T {}
+
 /// The framed connection type.
-pub type Conn = Framed<TcpStream, IartCodec>;
+pub type Conn = Framed<Box<dyn Io>, IartCodec>;
 
 /// What can go wrong talking to a server.
 #[derive(Debug, thiserror::Error)]
@@ -20,6 +27,15 @@ pub enum ClientError {
         /// The address dialled.
         addr: String,
         /// The socket error.
+        source: std::io::Error,
+    },
+    /// The TLS handshake failed (an untrusted or misnamed certificate, a refused client certificate, a
+    /// server that does not speak TLS).
+    #[error("TLS handshake with {addr} failed: {source}")]
+    Tls {
+        /// The address dialled.
+        addr: String,
+        /// The handshake's error.
         source: std::io::Error,
     },
     /// Reading or writing frames failed.
@@ -79,8 +95,13 @@ pub struct Client {
 }
 
 impl Client {
-    /// Connects (with TCP_NODELAY, as a 30 Hz client must).
+    /// Connects over plain TCP (with TCP_NODELAY, as a 30 Hz client must).
     pub async fn connect(addr: &str) -> Result<Client, ClientError> {
+        Self::connect_with(addr, None).await
+    }
+
+    /// Connects, over TLS when `tls` is given (the handshake runs before this returns).
+    pub async fn connect_with(addr: &str, tls: Option<&ClientTls>) -> Result<Client, ClientError> {
         let stream = TcpStream::connect(addr)
             .await
             .map_err(|source| ClientError::Connect {
@@ -88,8 +109,20 @@ impl Client {
                 source,
             })?;
         let _ = stream.set_nodelay(true);
+        let io: Box<dyn Io> = match tls {
+            None => Box::new(stream),
+            Some(t) => Box::new(
+                t.connector
+                    .connect(t.server_name.clone(), stream)
+                    .await
+                    .map_err(|source| ClientError::Tls {
+                        addr: addr.into(),
+                        source,
+                    })?,
+            ),
+        };
         Ok(Client {
-            conn: Framed::new(stream, IartCodec::new()),
+            conn: Framed::new(io, IartCodec::new()),
             addr: addr.into(),
         })
     }
@@ -147,6 +180,11 @@ impl Client {
     /// The framed socket, for tests that need raw access.
     pub fn conn_mut(&mut self) -> &mut Conn {
         &mut self.conn
+    }
+
+    /// The framed socket itself (for tests that speak the protocol frame by frame).
+    pub fn into_conn(self) -> Conn {
+        self.conn
     }
 
     /// Splits into a sink and a stream so one task can send while another receives.

@@ -23,6 +23,8 @@ use super::client::{hello, Client};
 pub struct LoadOptions {
     /// Server address.
     pub addr: String,
+    /// TLS, if the server speaks it.
+    pub tls: Option<iart_server::tls::ClientTls>,
     /// Concurrent sessions.
     pub sessions: usize,
     /// STATEs per second per session.
@@ -57,6 +59,7 @@ impl LoadOptions {
 impl Default for LoadOptions {
     fn default() -> Self {
         LoadOptions {
+            tls: None,
             addr: "127.0.0.1:5555".into(),
             sessions: 1,
             rate_hz: 30.0,
@@ -285,7 +288,7 @@ fn pace(schedule: Schedule, n: u32, ticks: Vec<mpsc::UnboundedSender<u32>>) {
 /// Connects and says HELLO.
 async fn open_session(i: usize, opts: &LoadOptions) -> Result<(Client, u16), String> {
     let patient = patient_of(opts, i);
-    let mut client = Client::connect(&opts.addr)
+    let mut client = Client::connect_with(&opts.addr, opts.tls.as_ref())
         .await
         .map_err(|e| format!("session {i}: {e}"))?;
     let welcome = client
@@ -390,7 +393,7 @@ async fn one_session(
 /// PING→PONG round trips on a connection of their own (so they never queue behind a session's STATEs),
 /// every 100 ms until `until`; the transport-and-reactor baseline under the same load.
 async fn ping_monitor(opts: Arc<LoadOptions>, until: Instant) -> Result<Vec<u32>, String> {
-    let mut client = Client::connect(&opts.addr)
+    let mut client = Client::connect_with(&opts.addr, opts.tls.as_ref())
         .await
         .map_err(|e| format!("ping connection: {e}"))?;
     client

@@ -48,6 +48,8 @@ impl FromStr for Speed {
 pub struct ReplayOptions {
     /// Server address, e.g. `127.0.0.1:5555`.
     pub addr: String,
+    /// TLS, if the server speaks it.
+    pub tls: Option<iart_server::tls::ClientTls>,
     /// Session mode for the HELLO.
     pub mode: Mode,
     /// Pacing.
@@ -176,7 +178,7 @@ pub async fn replay(rows: &[Row], opts: &ReplayOptions) -> anyhow::Result<Replay
         !rows.is_empty(),
         "nothing to replay: the recording has no rows"
     );
-    let mut client = Client::connect(&opts.addr).await?;
+    let mut client = Client::connect_with(&opts.addr, opts.tls.as_ref()).await?;
     let welcome = client
         .hello(hello(
             "iart-harness-replay",

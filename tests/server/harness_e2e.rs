@@ -50,6 +50,7 @@ async fn replay_writes_the_servers_decisions() {
         let out = fx.dir.path().join(format!("out-{mode}.csv"));
         let opts = ReplayOptions {
             addr: srv.addr.to_string(),
+            tls: None,
             mode,
             speed,
             patient: "rp".into(),

@@ -899,8 +899,8 @@ async fn never_read(
 ) -> (Welcome, Option<Duration>) {
     let sock = tokio::net::TcpSocket::new_v4().unwrap();
     sock.set_recv_buffer_size(1024).unwrap();
-    let mut c = tokio_util::codec::Framed::new(
-        sock.connect(addr).await.unwrap(),
+    let mut c: Conn = tokio_util::codec::Framed::new(
+        Box::new(sock.connect(addr).await.unwrap()),
         iart_protocol::IartCodec::new(),
     );
     send(&mut c, Message::Hello(hello(patient, Mode::Demonstrate))).await;

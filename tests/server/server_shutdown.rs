@@ -170,7 +170,7 @@ impl Drop for ServeProcess {
 async fn connect_when_up(addr: std::net::SocketAddr) -> Conn {
     for _ in 0..200 {
         if let Ok(s) = tokio::net::TcpStream::connect(addr).await {
-            return tokio_util::codec::Framed::new(s, iart_protocol::IartCodec::new());
+            return tokio_util::codec::Framed::new(Box::new(s), iart_protocol::IartCodec::new());
         }
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }

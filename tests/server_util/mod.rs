@@ -19,7 +19,8 @@ use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 use tokio_util::codec::Framed;
 
-pub type Conn = Framed<TcpStream, IartCodec>;
+/// A framed connection, plain or TLS (the harness client's type).
+pub type Conn = iart::harness::client::Conn;
 
 pub const HIDDEN: usize = 8;
 pub const WINDOW: usize = 5;
@@ -147,7 +148,95 @@ impl Running {
 pub async fn connect(addr: SocketAddr) -> Conn {
     let s = TcpStream::connect(addr).await.unwrap();
     s.set_nodelay(true).unwrap();
-    Framed::new(s, IartCodec::new())
+    Framed::new(Box::new(s), IartCodec::new())
+}
+
+/// Throwaway PEM files for TLS tests: a CA and a server certificate it signed for `localhost` and
+/// 127.0.0.1; a client CA and a client certificate it signed; and an unrelated CA.
+pub struct TlsFixture {
+    pub dir: tempfile::TempDir,
+    pub ca: PathBuf,
+    pub server_cert: PathBuf,
+    pub server_key: PathBuf,
+    pub client_ca: PathBuf,
+    pub client_cert: PathBuf,
+    pub client_key: PathBuf,
+    pub other_ca: PathBuf,
+}
+
+pub fn tls_fixture() -> TlsFixture {
+    use rcgen::{BasicConstraints, CertificateParams, IsCa, Issuer, KeyPair};
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: String| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let make_ca = |name: &str| {
+        let key = KeyPair::generate().unwrap();
+        let mut params = CertificateParams::new(Vec::<String>::new()).unwrap();
+        params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+        params
+            .distinguished_name
+            .push(rcgen::DnType::CommonName, name);
+        let cert = params.self_signed(&key).unwrap();
+        (cert, Issuer::new(params, key))
+    };
+    let leaf = |names: &[&str], issuer: &Issuer<'_, KeyPair>| {
+        let key = KeyPair::generate().unwrap();
+        let params =
+            CertificateParams::new(names.iter().map(|n| n.to_string()).collect::<Vec<_>>())
+                .unwrap();
+        (params.signed_by(&key, issuer).unwrap(), key)
+    };
+    let (ca, ca_issuer) = make_ca("iart test CA");
+    let (server, server_key) = leaf(&["localhost", "127.0.0.1"], &ca_issuer);
+    let (client_ca, client_issuer) = make_ca("iart test client CA");
+    let (client, client_key) = leaf(&["tablet-7"], &client_issuer);
+    let (other_ca, _) = make_ca("someone else's CA");
+    TlsFixture {
+        ca: write("ca.pem", ca.pem()),
+        server_cert: write("server.pem", server.pem()),
+        server_key: write("server.key", server_key.serialize_pem()),
+        client_ca: write("client-ca.pem", client_ca.pem()),
+        client_cert: write("client.pem", client.pem()),
+        client_key: write("client.key", client_key.serialize_pem()),
+        other_ca: write("other-ca.pem", other_ca.pem()),
+        dir,
+    }
+}
+
+impl TlsFixture {
+    /// The server's TLS settings, optionally with mutual TLS.
+    pub fn server(&self, mutual: bool, tls13_only: bool) -> iart_server::tls::ServerTls {
+        iart_server::tls::ServerTls::from_files(&iart_server::tls::TlsFiles {
+            cert: self.server_cert.clone(),
+            key: self.server_key.clone(),
+            client_ca: mutual.then(|| self.client_ca.clone()),
+            tls13_only,
+        })
+        .unwrap()
+    }
+
+    /// A client trusting `ca`, checking `name`, with the client certificate when `identity`.
+    pub fn client(&self, ca: &Path, name: &str, identity: bool) -> iart_server::tls::ClientTls {
+        iart_server::tls::ClientTls::from_files(&iart_server::tls::ClientTlsFiles {
+            ca: ca.to_owned(),
+            server_name: name.into(),
+            identity: identity.then(|| (self.client_cert.clone(), self.client_key.clone())),
+            tls12_only: false,
+        })
+        .unwrap()
+    }
+}
+
+/// A connection through `tls`, or the handshake's error.
+pub async fn connect_tls(
+    addr: SocketAddr,
+    tls: &iart_server::tls::ClientTls,
+) -> Result<Conn, iart::harness::client::ClientError> {
+    let c = iart::harness::client::Client::connect_with(&addr.to_string(), Some(tls)).await?;
+    Ok(c.into_conn())
 }
 
 pub fn hello(patient: &str, mode: Mode) -> Hello {

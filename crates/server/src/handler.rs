@@ -12,7 +12,7 @@ use iart_protocol::{
     ByeAck, ErrorCode, ErrorMsg, Hello, IartCodec, Message, ProtocolError, State, Welcome, VERSION,
 };
 use sha2::{Digest, Sha256};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::broadcast;
 use tokio::time::{self, Duration, MissedTickBehavior};
@@ -29,8 +29,28 @@ use iart_data::time::rfc3339;
 
 /// How long a closing connection waits for the peer to close after our last frame.
 const LINGER: Duration = Duration::from_millis(500);
-/// Deadline of the one ERROR 7 frame sent to a connection beyond the session limit.
-const REFUSAL_SEND: Duration = Duration::from_secs(1);
+/// Deadline of the one ERROR 7 frame sent to a connection beyond the session limit (over TLS, of its
+/// handshake too).
+pub(crate) const REFUSAL_SEND: Duration = Duration::from_secs(1);
+
+/// A connection's byte stream: plain TCP or TLS over it.
+pub(crate) trait Io: AsyncRead + AsyncWrite + Unpin + Send + 'static {}
+impl<T: AsyncRead + AsyncWrite + Unpin + Send + 'static> Io for T {}
+
+/// Runs the TLS handshake on an accepted socket, given up at `deadline`.
+pub(crate) async fn handshake(
+    tls: &crate::tls::ServerTls,
+    socket: TcpStream,
+    deadline: time::Instant,
+) -> std::io::Result<tokio_rustls::server::TlsStream<TcpStream>> {
+    match time::timeout_at(deadline, tls.acceptor.accept(socket)).await {
+        Ok(r) => r,
+        Err(_) => Err(std::io::Error::new(
+            std::io::ErrorKind::TimedOut,
+            "the peer did not finish the handshake before the HELLO deadline",
+        )),
+    }
+}
 
 /// Why a bounded send did not complete.
 enum SendStop {
@@ -44,8 +64,8 @@ enum SendStop {
 
 /// Sends `msg` unless the peer takes longer than `limit` to accept it, or the server shuts down first: a
 /// peer that stops reading cannot hold its connection, its session slot or a shutdown.
-async fn send_bounded(
-    framed: &mut Framed<TcpStream, IartCodec>,
+async fn send_bounded<S: Io>(
+    framed: &mut Framed<S, IartCodec>,
     msg: Message,
     limit: Duration,
     shutdown: &mut broadcast::Receiver<()>,
@@ -103,7 +123,7 @@ fn token_matches(given: &str, expected: &str) -> bool {
 }
 
 /// Sends fatal ERROR 7 to a connection beyond the session limit and closes it.
-pub(crate) async fn refuse_busy(socket: TcpStream, max: usize) {
+pub(crate) async fn refuse_busy<S: Io>(socket: S, max: usize) {
     let mut framed = Framed::new(socket, IartCodec::new());
     let msg = ErrorMsg::new(
         ErrorCode::Busy,
@@ -117,7 +137,7 @@ pub(crate) async fn refuse_busy(socket: TcpStream, max: usize) {
 
 /// Half-closes the socket and, when `drain`, discards input until the peer closes or [`LINGER`] passes,
 /// so the peer reads our last frame rather than a reset.
-async fn linger_close(framed: Framed<TcpStream, IartCodec>, drain: bool) {
+async fn linger_close<S: Io>(framed: Framed<S, IartCodec>, drain: bool) {
     let mut stream = framed.into_inner();
     let _ = stream.shutdown().await;
     if drain {
@@ -134,9 +154,10 @@ async fn linger_close(framed: Framed<TcpStream, IartCodec>, drain: bool) {
 }
 
 /// Serves one connection to the end.
-pub(crate) async fn serve(
-    socket: TcpStream,
+pub(crate) async fn serve<S: Io>(
+    socket: S,
     peer: SocketAddr,
+    accepted: time::Instant,
     shared: Arc<Shared>,
     mut shutdown: broadcast::Receiver<()>,
 ) {
@@ -144,7 +165,7 @@ pub(crate) async fn serve(
     let mut framed = Framed::new(socket, IartCodec::new());
     // Until HELLO opens a session the deadline is fixed (nothing before HELLO, PING included, extends
     // it), so connections that never authenticate cannot hold the slots.
-    let idle = time::sleep(cfg.idle_timeout.min(cfg.hello_timeout));
+    let idle = time::sleep_until(accepted + cfg.idle_timeout.min(cfg.hello_timeout));
     tokio::pin!(idle);
     let limit = cfg.idle_timeout;
     let mut tick = time::interval_at(
@@ -338,8 +359,8 @@ pub(crate) async fn serve(
 
 /// Sends a fatal ERROR (given up after `limit` if the peer does not read); the caller then ends the
 /// connection.
-async fn fatal(
-    framed: &mut Framed<TcpStream, IartCodec>,
+async fn fatal<S: Io>(
+    framed: &mut Framed<S, IartCodec>,
     limit: Duration,
     code: ErrorCode,
     seq: u32,
@@ -519,7 +540,7 @@ mod tests {
     use super::token_matches;
 
     #[test]
-    fn tokens() {
+    fn a_token_matches_only_the_same_secret() {
         assert!(token_matches("s3cret", "s3cret"));
         assert!(!token_matches("s3cre", "s3cret"));
         assert!(!token_matches("", "s3cret"));

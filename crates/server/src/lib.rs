@@ -39,6 +39,10 @@
 //! - Storage: rows are buffered and written at least every `flush_interval` (1 s) and on BYE, disconnect,
 //!   error and shutdown; the CSV is fsynced and the sidecar rewritten on close. A failed write is fatal
 //!   ERROR 9 (`seq` = the STATE being recorded, else 0).
+//! - TLS (`--tls-cert`, `--tls-key`; [`tls`]): every connection's handshake runs before the first frame and
+//!   counts against the HELLO deadline; a failed handshake (a plaintext client, a refused client
+//!   certificate, a stall) closes that connection only and opens no session. Connection `max_sessions + 1`
+//!   is refused with ERROR 7 inside TLS, after its handshake.
 //! - Crash recovery: the server holds a lock on every CSV it has open; at start it marks each sidecar
 //!   still `open` whose CSV nobody holds as `ended: "crashed"` with the rows that reached the disk
 //!   ([`storage::recover_crashed`]). Live sessions of another server on the same data directory are left
@@ -55,6 +59,7 @@
 //! iart serve [--addr 127.0.0.1:5555] [--models models/] [--data data/] [--token-file PATH]
 //!            [--max-sessions <230 per core>] [--idle-timeout 10s] [--hello-timeout 5s] [--backend native|tract|ort]
 //!            [--max-batch 64] [--inference-threads <cores>] [--model-cache-mb 256] [--threads 0]
+//!            [--tls-cert PEM --tls-key PEM [--tls-client-ca PEM] [--tls13-only]]
 //! ```
 //! `--idle-timeout` takes seconds (`10`, `10s`) or milliseconds (`500ms`); `--threads 0` = one tokio
 //! worker per core; `RUST_LOG` sets the log level (default `info`: one line per session open and close).
@@ -67,6 +72,7 @@ mod handler;
 pub mod models;
 pub mod session;
 pub mod storage;
+pub mod tls;
 
 use std::future::Future;
 use std::path::PathBuf;
@@ -110,6 +116,9 @@ pub struct ServerConfig {
     pub model_cache_bytes: usize,
     /// Serve the default model built into the binary where `models_dir` has no `default.onnx`.
     pub embedded_default: bool,
+    /// TLS on every connection (`None` = plaintext TCP). The handshake must finish within the HELLO
+    /// deadline.
+    pub tls: Option<tls::ServerTls>,
 }
 
 impl Default for ServerConfig {
@@ -127,6 +136,7 @@ impl Default for ServerConfig {
             inference_threads: models::default_inference_threads(),
             model_cache_bytes: models::DEFAULT_CACHE_BYTES,
             embedded_default: true,
+            tls: None,
         }
     }
 }
@@ -225,7 +235,8 @@ pub async fn run_with_cache(
     let addr = listener.local_addr().ok();
     info!(?addr, models = %config.models_dir.display(), data = %config.data_dir.display(),
         max_sessions = config.max_sessions, idle_timeout = ?config.idle_timeout, backend = %config.backend,
-        auth = config.token.is_some(), "assist server listening");
+        auth = config.token.is_some(), tls = config.tls.is_some(),
+        mutual_tls = config.tls.as_ref().is_some_and(|t| t.mutual), "assist server listening");
 
     let (notify_shutdown, _) = broadcast::channel::<()>(1);
     let (shutdown_complete_tx, mut shutdown_complete_rx) = mpsc::channel::<()>(1);
@@ -290,6 +301,7 @@ impl Listener {
                     continue;
                 }
             };
+            let accepted = tokio::time::Instant::now();
             let _ = socket.set_nodelay(true);
             let shutdown = self.notify_shutdown.subscribe();
             let done = self.shutdown_complete_tx.clone();
@@ -297,7 +309,21 @@ impl Listener {
             match self.limit.clone().try_acquire_owned() {
                 Ok(permit) => {
                     tokio::spawn(async move {
-                        handler::serve(socket, peer, shared, shutdown).await;
+                        match shared.config.tls.clone() {
+                            None => handler::serve(socket, peer, accepted, shared, shutdown).await,
+                            Some(tls) => {
+                                // The handshake counts against the HELLO deadline: a peer that stalls
+                                // in it holds its slot no longer than one that never sends HELLO.
+                                let deadline = accepted + shared.config.hello_timeout;
+                                match handler::handshake(&tls, socket, deadline).await {
+                                    Ok(stream) => {
+                                        handler::serve(stream, peer, accepted, shared, shutdown)
+                                            .await
+                                    }
+                                    Err(e) => warn!(%peer, "TLS handshake failed: {e}"),
+                                }
+                            }
+                        }
                         drop(permit);
                         drop(done);
                     });
@@ -305,8 +331,18 @@ impl Listener {
                 Err(_) => {
                     let max = self.shared.config.max_sessions;
                     warn!(%peer, max, "session limit reached; refusing connection with ERROR 7");
+                    let tls = self.shared.config.tls.clone();
                     tokio::spawn(async move {
-                        handler::refuse_busy(socket, max).await;
+                        match tls {
+                            None => handler::refuse_busy(socket, max).await,
+                            Some(tls) => {
+                                let deadline = accepted + handler::REFUSAL_SEND;
+                                if let Ok(stream) = handler::handshake(&tls, socket, deadline).await
+                                {
+                                    handler::refuse_busy(stream, max).await;
+                                }
+                            }
+                        }
                         drop(done);
                     });
                 }
