@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The README's test command: formatting, lints, every Rust test on both inference backends, and the C# client
-# tests against the real server and bridge. Installs what it needs (a Python venv with onnx/onnxruntime, and
-# mono/nunit with apt) when absent.
+# tests against the real server and bridge. Installs what it needs (a Python venv with onnx/onnxruntime,
+# haproxy, and mono/nunit with apt) when absent.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=${CARGO_TERM_COLOR:-never}
@@ -16,6 +16,13 @@ step "python venv (onnx, onnxruntime) for the cross-checks and the ort backend"
 ORT_DYLIB_PATH=$(scripts/pyenv.sh)
 export ORT_DYLIB_PATH
 echo "ORT_DYLIB_PATH=$ORT_DYLIB_PATH"
+
+step "haproxy (the two-node test balances two servers with it)"
+if ! command -v haproxy >/dev/null && [ ! -x /usr/sbin/haproxy ]; then
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get install -y haproxy || { apt-get update && apt-get install -y haproxy; } \
+    || { echo "could not install haproxy with apt-get (are you root?)" >&2; exit 1; }
+fi
 
 step "cargo clippy"
 cargo clippy --workspace --all-targets --features iart/ort -- -D warnings

@@ -88,6 +88,10 @@ pub struct ReplayArgs {
     /// Write the decisions received as a recording CSV here.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// When the connection drops mid-replay, keep dialling this long (e.g. `5s`), then open a new session
+    /// and carry on from the first unanswered state (default: a drop ends the replay).
+    #[arg(long, value_parser = crate::cli::serve::parse_duration)]
+    pub reconnect_budget: Option<Duration>,
 }
 
 /// `iart harness load`.
@@ -249,6 +253,7 @@ pub fn run_harness(args: HarnessArgs) -> anyhow::Result<()> {
                 model: a.model,
                 token: a.token,
                 out: a.out.clone(),
+                reconnect_budget: a.reconnect_budget,
             };
             let report = runtime()?.block_on(replay_file(&a.recording, &opts))?;
             println!("{report}");

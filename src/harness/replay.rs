@@ -6,6 +6,11 @@
 //! Agreement: the ground truth of a row is the *latched* label — the last non-zero label up to and
 //! including that row (off before the first), i.e. the state of the therapist's key — compared with the
 //! server's `assist` over every decision whose source is not warm-up.
+//!
+//! Reconnecting (`--reconnect-budget`): when the connection drops mid-replay (a node behind a balancer dies,
+//! a server restarts) without a fatal ERROR, the replay dials again with backoff for at most the budget,
+//! opens a new session with the same HELLO, and carries on from the first state that got no reply, on the
+//! recording's schedule. Each session is reported with how many states it answered.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -62,6 +67,19 @@ pub struct ReplayOptions {
     pub token: String,
     /// Where to write the decisions (recording format), if anywhere.
     pub out: Option<PathBuf>,
+    /// How long to keep dialling after the connection drops (`None` = a drop ends the replay).
+    pub reconnect_budget: Option<Duration>,
+}
+
+/// One session of a replay (more than one when it reconnected).
+#[derive(Debug, Clone)]
+pub struct SessionPart {
+    /// The server's WELCOME.
+    pub welcome: Welcome,
+    /// Index of the first input row this session was sent.
+    pub first_row: usize,
+    /// States it answered (DECISION or non-fatal ERROR).
+    pub answered: usize,
 }
 
 /// Agreement between the server's assistance and the recording's latched labels.
@@ -87,8 +105,10 @@ impl Agreement {
 /// The outcome of one replay.
 #[derive(Debug, Clone)]
 pub struct ReplayReport {
-    /// The server's WELCOME.
+    /// The first server's WELCOME.
     pub welcome: Welcome,
+    /// Every session the replay opened, in order (one unless it reconnected).
+    pub sessions: Vec<SessionPart>,
     /// STATEs sent.
     pub sent: u64,
     /// The decisions received, as recording rows (STATE columns from the input).
@@ -109,11 +129,13 @@ impl fmt::Display for ReplayReport {
         for e in &self.errors {
             *by_code.entry(e.code).or_default() += 1;
         }
-        writeln!(
-            f,
-            "session {} model {} (window {})",
-            self.welcome.session, self.welcome.model, self.welcome.window
-        )?;
+        for p in &self.sessions {
+            writeln!(
+                f,
+                "session {} model {} (window {}): rows {}.. answered {}",
+                p.welcome.session, p.welcome.model, p.welcome.window, p.first_row, p.answered
+            )?;
+        }
         writeln!(
             f,
             "sent {} states, {} decisions, {} errors {:?} in {:.3} s",
@@ -172,102 +194,167 @@ pub fn agreement(input: &[Row], decisions: &[Row]) -> Agreement {
     a
 }
 
+/// How one session's stream of replies ended.
+enum PartEnd {
+    /// Every remaining state was answered.
+    Done,
+    /// A fatal ERROR (already pushed to the errors).
+    Fatal,
+    /// The connection dropped before every state was answered.
+    Dropped(String),
+}
+
+/// Connects and says HELLO; on a reconnect, retried with backoff (100 ms doubling to 1 s) until
+/// `deadline`.
+async fn open_part(
+    opts: &ReplayOptions,
+    deadline: Option<Instant>,
+) -> anyhow::Result<(Client, Welcome)> {
+    let mut wait = Duration::from_millis(100);
+    loop {
+        let attempt = async {
+            let mut client = Client::connect_with(&opts.addr, opts.tls.as_ref()).await?;
+            let hello = hello(
+                "iart-harness-replay",
+                &opts.patient,
+                opts.mode,
+                &opts.model,
+                &opts.token,
+            );
+            let welcome = client.hello(hello).await?;
+            Ok::<_, super::client::ClientError>((client, welcome))
+        };
+        match (attempt.await, deadline) {
+            (Ok(open), _) => return Ok(open),
+            // A server that refuses with an ERROR will refuse again: only a lost connection is retried.
+            (Err(e @ super::client::ClientError::Refused { .. }), _) | (Err(e), None) => {
+                return Err(e.into())
+            }
+            (Err(e), Some(d)) => {
+                if Instant::now() + wait > d {
+                    return Err(anyhow::Error::new(e).context("reconnect budget spent"));
+                }
+                tokio::time::sleep(wait).await;
+                wait = (wait * 2).min(Duration::from_secs(1));
+            }
+        }
+    }
+}
+
 /// Replays `rows` to the server in `opts` and returns what came back (also written to `opts.out`).
 pub async fn replay(rows: &[Row], opts: &ReplayOptions) -> anyhow::Result<ReplayReport> {
     anyhow::ensure!(
         !rows.is_empty(),
         "nothing to replay: the recording has no rows"
     );
-    let mut client = Client::connect_with(&opts.addr, opts.tls.as_ref()).await?;
-    let welcome = client
-        .hello(hello(
-            "iart-harness-replay",
-            &opts.patient,
-            opts.mode,
-            &opts.model,
-            &opts.token,
-        ))
-        .await?;
     let addr = opts.addr.clone();
-    let (mut sink, mut stream) = client.split();
-
     let states: Vec<State> = rows.iter().map(state_of).collect();
-    let speed = opts.speed;
-    let start = Instant::now();
-    let writer = tokio::spawn(async move {
-        let t0 = states[0].t;
-        for s in &states {
-            if let Speed::Factor(k) = speed {
-                let dt = (s.t - t0) / k;
-                if dt.is_finite() && dt > 0.0 {
-                    tokio::time::sleep_until(start + Duration::from_secs_f64(dt)).await;
-                }
-            }
-            sink.send(Message::State(*s)).await?;
-        }
-        Ok::<_, iart_protocol::ProtocolError>(sink)
-    });
-
+    let t0 = states[0].t;
     let by_seq: BTreeMap<u32, &Row> = rows.iter().map(|r| (r.seq, r)).collect();
     let mut out_rows = Vec::with_capacity(rows.len());
     let mut errors = Vec::new();
-    let mut replies = 0usize;
-    let mut fatal = false;
-    while replies < rows.len() {
-        match stream.next().await {
-            Some(Ok(Message::Decision(d))) => {
-                replies += 1;
-                if let Some(r) = by_seq.get(&d.seq) {
-                    out_rows.push(Row {
-                        p_assist: d.p_assist,
-                        assist: d.assist,
-                        source: d.source,
-                        ..**r
-                    });
+    let mut sessions: Vec<SessionPart> = Vec::new();
+    let mut bye = None;
+    let mut next = 0usize;
+    let mut reconnect_deadline = None;
+    let start = Instant::now();
+    loop {
+        let (client, welcome) = open_part(opts, reconnect_deadline).await?;
+        let (mut sink, mut stream) = client.split();
+        let first_row = next;
+        let todo: Vec<State> = states[next..].to_vec();
+        let speed = opts.speed;
+        // States go out on the recording's schedule from the replay's start, so after a reconnect the
+        // ones whose time has passed go at once and the rest on time.
+        let writer = tokio::spawn(async move {
+            for s in &todo {
+                if let Speed::Factor(k) = speed {
+                    let dt = (s.t - t0) / k;
+                    if dt.is_finite() && dt > 0.0 {
+                        tokio::time::sleep_until(start + Duration::from_secs_f64(dt)).await;
+                    }
                 }
+                sink.send(Message::State(*s)).await?;
             }
-            Some(Ok(Message::Error(e))) => {
-                let is_fatal = e.is_fatal();
-                errors.push(e);
-                if is_fatal {
-                    fatal = true;
-                    break;
+            Ok::<_, iart_protocol::ProtocolError>(sink)
+        });
+        let end = loop {
+            if next == rows.len() {
+                break PartEnd::Done;
+            }
+            match stream.next().await {
+                Some(Ok(Message::Decision(d))) => {
+                    next += 1;
+                    if let Some(r) = by_seq.get(&d.seq) {
+                        out_rows.push(Row {
+                            p_assist: d.p_assist,
+                            assist: d.assist,
+                            source: d.source,
+                            ..**r
+                        });
+                    }
                 }
-                replies += 1;
+                Some(Ok(Message::Error(e))) => {
+                    let is_fatal = e.is_fatal();
+                    errors.push(e);
+                    if is_fatal {
+                        break PartEnd::Fatal;
+                    }
+                    next += 1;
+                }
+                Some(Ok(other)) => anyhow::bail!("{addr}: unexpected {other} while replaying"),
+                Some(Err(e)) => break PartEnd::Dropped(e.to_string()),
+                None => break PartEnd::Dropped("the server closed the connection".into()),
             }
-            Some(Ok(other)) => anyhow::bail!("{addr}: unexpected {other} while replaying"),
-            Some(Err(e)) => anyhow::bail!("{addr}: {e}"),
-            None => {
-                fatal = true;
+        };
+        sessions.push(SessionPart {
+            welcome,
+            first_row,
+            answered: next - first_row,
+        });
+        match end {
+            PartEnd::Done => {
+                let mut sink = writer
+                    .await
+                    .context("replay writer task")?
+                    .with_context(|| format!("{addr}: sending"))?;
+                sink.send(Message::Bye)
+                    .await
+                    .with_context(|| format!("{addr}: sending BYE"))?;
+                match stream.next().await {
+                    Some(Ok(Message::ByeAck(b))) => bye = Some(b),
+                    Some(Ok(Message::Error(e))) => errors.push(e),
+                    other => anyhow::bail!("{addr}: expected BYE_ACK, got {other:?}"),
+                }
                 break;
+            }
+            PartEnd::Fatal => {
+                writer.abort();
+                break;
+            }
+            PartEnd::Dropped(why) => {
+                writer.abort();
+                let Some(budget) = opts.reconnect_budget else {
+                    break;
+                };
+                tracing::warn!(
+                    "{addr}: {why} after {} of {} states; reconnecting (budget {budget:?})",
+                    next,
+                    rows.len()
+                );
+                reconnect_deadline = Some(Instant::now() + budget);
             }
         }
     }
     let elapsed = start.elapsed();
-    let mut bye = None;
-    if !fatal {
-        let mut sink = writer
-            .await
-            .context("replay writer task")?
-            .with_context(|| format!("{addr}: sending"))?;
-        sink.send(Message::Bye)
-            .await
-            .with_context(|| format!("{addr}: sending BYE"))?;
-        match stream.next().await {
-            Some(Ok(Message::ByeAck(b))) => bye = Some(b),
-            Some(Ok(Message::Error(e))) => errors.push(e),
-            other => anyhow::bail!("{addr}: expected BYE_ACK, got {other:?}"),
-        }
-    } else {
-        writer.abort();
-    }
     let agreement = agreement(rows, &out_rows);
     if let Some(out) = &opts.out {
         write_file(out, &out_rows)
             .with_context(|| format!("cannot write decisions to {}", out.display()))?;
     }
     Ok(ReplayReport {
-        welcome,
+        welcome: sessions[0].welcome.clone(),
+        sessions,
         sent: rows.len() as u64,
         rows: out_rows,
         errors,

@@ -57,6 +57,7 @@ async fn replay_writes_the_servers_decisions() {
             model: String::new(),
             token: String::new(),
             out: Some(out.clone()),
+            reconnect_budget: None,
         };
         let report = replay_file(&input, &opts).await.unwrap();
         assert_eq!(report.sent, 30);

@@ -116,67 +116,6 @@ async fn a_session_killed_with_its_server_is_marked_crashed_at_the_next_start() 
     assert_eq!(sidecar_of(&live_csv).ended, Ended::Shutdown);
 }
 
-/// A real `iart serve` on a free loopback port over the fixture's directories. With `max_file_bytes` no file
-/// the server writes may grow beyond that size (`RLIMIT_FSIZE`, with `SIGXFSZ` ignored, so a write past it
-/// fails with EFBIG as one on a full disk fails with ENOSPC).
-fn serve_process(
-    fx: &Fixture,
-    max_file_bytes: Option<u64>,
-) -> (ServeProcess, std::net::SocketAddr) {
-    use std::os::unix::process::CommandExt;
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
-    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_iart"));
-    cmd.args(["serve", "--addr", &addr.to_string(), "--models"])
-        .arg(&fx.models)
-        .arg("--data")
-        .arg(&fx.data)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null());
-    if let Some(limit) = max_file_bytes {
-        // SAFETY: setrlimit and signal are async-signal-safe, and the closure touches nothing else.
-        unsafe {
-            cmd.pre_exec(move || {
-                let lim = libc::rlimit {
-                    rlim_cur: limit,
-                    rlim_max: limit,
-                };
-                if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
-                Ok(())
-            });
-        }
-    }
-    (ServeProcess(cmd.spawn().unwrap()), addr)
-}
-
-/// An `iart serve` child process, killed when dropped, so that none outlives a failing test.
-struct ServeProcess(std::process::Child);
-
-impl Drop for ServeProcess {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// A client connection to `addr`, retried while the server comes up (10 s at most).
-async fn connect_when_up(addr: std::net::SocketAddr) -> Conn {
-    for _ in 0..200 {
-        if let Ok(s) = tokio::net::TcpStream::connect(addr).await {
-            return tokio_util::codec::Framed::new(Box::new(s), iart_protocol::IartCodec::new());
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-    }
-    panic!("iart serve did not come up on {addr}");
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_recording_that_cannot_grow_ends_with_error_9_keeping_every_row_that_reached_the_disk() {
     let fx = fixture();

@@ -338,3 +338,81 @@ pub fn files_under(dir: &Path) -> Vec<PathBuf> {
     }
     out
 }
+
+/// A real `iart serve` on a free loopback port over the fixture's directories. With `max_file_bytes` no file
+/// the server writes may grow beyond that size (`RLIMIT_FSIZE`, with `SIGXFSZ` ignored, so a write past it
+/// fails with EFBIG as one on a full disk fails with ENOSPC).
+pub fn serve_process(
+    fx: &Fixture,
+    max_file_bytes: Option<u64>,
+) -> (ServeProcess, std::net::SocketAddr) {
+    let addr = free_addr();
+    (
+        serve_process_on(&fx.models, &fx.data, addr, max_file_bytes),
+        addr,
+    )
+}
+
+/// A free loopback address (bound and released: another process could take it meanwhile, which no test
+/// here does).
+pub fn free_addr() -> SocketAddr {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+}
+
+/// As [`serve_process`], on `addr` over the given directories.
+pub fn serve_process_on(
+    models: &Path,
+    data: &Path,
+    addr: SocketAddr,
+    max_file_bytes: Option<u64>,
+) -> ServeProcess {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_iart"));
+    cmd.args(["serve", "--addr", &addr.to_string(), "--models"])
+        .arg(models)
+        .arg("--data")
+        .arg(data)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    if let Some(limit) = max_file_bytes {
+        // SAFETY: setrlimit and signal are async-signal-safe, and the closure touches nothing else.
+        unsafe {
+            cmd.pre_exec(move || {
+                let lim = libc::rlimit {
+                    rlim_cur: limit,
+                    rlim_max: limit,
+                };
+                if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+                Ok(())
+            });
+        }
+    }
+    ServeProcess(cmd.spawn().unwrap())
+}
+
+/// An `iart serve` child process, killed when dropped, so that none outlives a failing test.
+pub struct ServeProcess(pub std::process::Child);
+
+impl Drop for ServeProcess {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A client connection to `addr`, retried while the server comes up (10 s at most).
+pub async fn connect_when_up(addr: std::net::SocketAddr) -> Conn {
+    for _ in 0..200 {
+        if let Ok(s) = tokio::net::TcpStream::connect(addr).await {
+            return tokio_util::codec::Framed::new(Box::new(s), iart_protocol::IartCodec::new());
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    panic!("iart serve did not come up on {addr}");
+}
