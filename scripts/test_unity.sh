@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # C# client tests: compiles unity_client/Runtime/Core + unity_client/Tests with Mono's mcs (the same files
-# Unity compiles), starts a real `iart serve` (temp models dir with a model, temp data dir) and a real
-# `iart-bridge --device sim` on free ports, and runs the NUnit tests headless with nunit-console.
-# Installs mono-mcs / nunit-console with apt when missing. The servers are always killed at exit.
+# Unity compiles), starts a real `iart serve` (temp models dir with a model, temp data dir), two more with TLS
+# (throwaway certificates made with openssl; one of them mutual TLS) and a real `iart-bridge --device sim` on
+# free ports, and runs the NUnit tests headless with nunit-console.
+# Installs mono-mcs / nunit-console / openssl with apt when missing. The servers are always killed at exit.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
@@ -12,14 +13,15 @@ say() { printf '[test_unity] %s\n' "$*"; }
 die() { printf '[test_unity] ERROR: %s\n' "$*" >&2; exit 1; }
 
 # ---- toolchain ---------------------------------------------------------------------------------------------
-APT_PKGS="mono-mcs nunit-console libnunit-cil-dev"
+APT_PKGS="mono-mcs nunit-console libnunit-cil-dev openssl"
 nunit_dll() {
   local p
   for p in $(dpkg-query -W -f='${Package}\n' 'libnunit-framework*' 2>/dev/null); do
     dpkg -L "$p" 2>/dev/null | grep '/nunit\.framework\.dll$' | grep -v policy | head -n1
   done | head -n1
 }
-if ! command -v mcs >/dev/null || ! command -v nunit-console >/dev/null || [ -z "$(nunit_dll)" ]; then
+if ! command -v mcs >/dev/null || ! command -v nunit-console >/dev/null || [ -z "$(nunit_dll)" ] \
+  || ! command -v openssl >/dev/null; then
   say "installing $APT_PKGS"
   export DEBIAN_FRONTEND=noninteractive
   # shellcheck disable=SC2086
@@ -100,6 +102,65 @@ else
   say "model: random (iart harness make-model)"
 fi
 
+# ---- throwaway TLS certificates ------------------------------------------------------------------------------
+# RSA 2048 throughout (what a clinic's CA most likely issues; Mono's PKCS#12 reader handles RSA keys), valid for
+# 2 days. The PKCS#12 files use 3DES and a SHA-1 MAC: Mono cannot read OpenSSL 3's default (AES-256, PBKDF2);
+# client-aes.pfx is that default, for the test of the error message.
+TLS=$TMP/tls
+mkdir -p "$TLS"
+PFX_PASS=iart-test-pass
+cat >"$TLS/ext.cnf" <<'EXT'
+[server]
+basicConstraints=critical,CA:FALSE
+keyUsage=critical,digitalSignature,keyEncipherment
+extendedKeyUsage=serverAuth
+subjectAltName=DNS:localhost,IP:127.0.0.1
+subjectKeyIdentifier=hash
+authorityKeyIdentifier=keyid
+[server_noaki]
+basicConstraints=critical,CA:FALSE
+keyUsage=critical,digitalSignature,keyEncipherment
+extendedKeyUsage=serverAuth
+subjectAltName=DNS:localhost,IP:127.0.0.1
+[client]
+basicConstraints=critical,CA:FALSE
+keyUsage=critical,digitalSignature,keyEncipherment
+extendedKeyUsage=clientAuth
+subjectKeyIdentifier=hash
+authorityKeyIdentifier=keyid
+EXT
+ossl() { openssl "$@" >>"$TLS/openssl.log" 2>&1 || die "openssl $1 failed: $(tail -n 5 "$TLS/openssl.log")"; }
+mk_ca() { # name subject
+  ossl req -x509 -newkey rsa:2048 -nodes -keyout "$TLS/$1.key" -out "$TLS/$1.pem" -days 2 -subj "/CN=$2" \
+    -addext basicConstraints=critical,CA:TRUE -addext keyUsage=critical,keyCertSign,cRLSign
+}
+mk_leaf() { # name subject ca extensions-section
+  ossl req -newkey rsa:2048 -nodes -keyout "$TLS/$1.key" -out "$TLS/$1.csr" -subj "/CN=$2"
+  ossl x509 -req -in "$TLS/$1.csr" -CA "$TLS/$3.pem" -CAkey "$TLS/$3.key" -set_serial "0x$(openssl rand -hex 8)" \
+    -days 2 -extfile "$TLS/ext.cnf" -extensions "$4" -out "$TLS/$1.pem"
+}
+mk_pfx() { # name out [more `openssl pkcs12` flags]
+  local name=$1 out=$2
+  shift 2
+  ossl pkcs12 -export -in "$TLS/$name.pem" -inkey "$TLS/$name.key" -out "$TLS/$out" -passout "pass:$PFX_PASS" "$@"
+}
+MONO_PFX_FLAGS=(-keypbe PBE-SHA1-3DES -certpbe PBE-SHA1-3DES -macalg sha1)
+mk_ca ca "iART test CA"
+mk_ca other-ca "unrelated CA"
+mk_ca client-ca "iART test client CA"
+mk_ca impostor-ca "iART test CA" # the test CA's name with another key
+mk_leaf server localhost ca server
+mk_leaf impostor-server localhost impostor-ca server_noaki
+mk_leaf client unity-test-client client-ca client
+mk_leaf other-client unity-other-client other-ca client
+mk_pfx client client.pfx "${MONO_PFX_FLAGS[@]}"
+mk_pfx other-client other-client.pfx "${MONO_PFX_FLAGS[@]}"
+mk_pfx client client-aes.pfx
+ossl req -x509 -newkey rsa:2048 -nodes -keyout "$TLS/wildcard.key" -out "$TLS/wildcard.pem" -days 2 -subj "/CN=wildcard" \
+  -addext "subjectAltName=DNS:*.iart.test"
+ossl req -x509 -newkey rsa:2048 -nodes -keyout "$TLS/cn-only.key" -out "$TLS/cn-only.pem" -days 2 -subj "/CN=localhost"
+say "TLS test certificates in $TLS ($(openssl version | cut -d' ' -f1-2))"
+
 free_port() {
   python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])' 2>/dev/null \
     || echo $((20000 + RANDOM % 30000))
@@ -120,14 +181,32 @@ RUST_LOG=${RUST_LOG:-warn} "$IART_BIN" serve --addr "127.0.0.1:$SERVER_PORT" --m
 PIDS+=($!)
 wait_port "$SERVER_PORT" "${PIDS[-1]}" "iart serve"
 
+# Two TLS servers: a certificate for localhost / 127.0.0.1 from the test CA; the second one also requires a
+# client certificate from the client CA (mutual TLS).
+TLS_PORT=$(free_port)
+while [ "$TLS_PORT" = "$SERVER_PORT" ]; do TLS_PORT=$(free_port); done
+RUST_LOG=${RUST_LOG:-warn} "$IART_BIN" serve --addr "127.0.0.1:$TLS_PORT" --models "$TMP/models" --data "$TMP/data" \
+  --tls-cert "$TLS/server.pem" --tls-key "$TLS/server.key" >"$TMP/serve-tls.log" 2>&1 &
+PIDS+=($!)
+wait_port "$TLS_PORT" "${PIDS[-1]}" "iart serve --tls-cert"
+
+MTLS_PORT=$(free_port)
+while [ "$MTLS_PORT" = "$SERVER_PORT" ] || [ "$MTLS_PORT" = "$TLS_PORT" ]; do MTLS_PORT=$(free_port); done
+RUST_LOG=${RUST_LOG:-warn} "$IART_BIN" serve --addr "127.0.0.1:$MTLS_PORT" --models "$TMP/models" --data "$TMP/data" \
+  --tls-cert "$TLS/server.pem" --tls-key "$TLS/server.key" --tls-client-ca "$TLS/client-ca.pem" >"$TMP/serve-mtls.log" 2>&1 &
+PIDS+=($!)
+wait_port "$MTLS_PORT" "${PIDS[-1]}" "iart serve --tls-client-ca"
+
 BRIDGE_PORT=$(free_port)
-while [ "$BRIDGE_PORT" = "$SERVER_PORT" ]; do BRIDGE_PORT=$(free_port); done
+while [ "$BRIDGE_PORT" = "$SERVER_PORT" ] || [ "$BRIDGE_PORT" = "$TLS_PORT" ] || [ "$BRIDGE_PORT" = "$MTLS_PORT" ]; do
+  BRIDGE_PORT=$(free_port)
+done
 IART_BRIDGE_ARGS=${IART_BRIDGE_ARGS:---device sim}
 # shellcheck disable=SC2086
 RUST_LOG=${RUST_LOG:-warn} "$IART_BRIDGE_BIN" --addr "127.0.0.1:$BRIDGE_PORT" $IART_BRIDGE_ARGS >"$TMP/bridge.log" 2>&1 &
 PIDS+=($!)
 wait_port "$BRIDGE_PORT" "${PIDS[-1]}" "iart-bridge"
-say "iart serve on 127.0.0.1:$SERVER_PORT, iart-bridge on 127.0.0.1:$BRIDGE_PORT"
+say "iart serve on 127.0.0.1:$SERVER_PORT (TLS :$TLS_PORT, mutual TLS :$MTLS_PORT), iart-bridge on 127.0.0.1:$BRIDGE_PORT"
 
 export IART_SERVER_ADDR=127.0.0.1:$SERVER_PORT
 export IART_BRIDGE_ADDR=127.0.0.1:$BRIDGE_PORT
@@ -136,10 +215,28 @@ export IART_MODELS_DIR=$TMP/models
 export IART_TEST_WINDOW=$TEST_WINDOW
 export IART_DATA_DIR=$TMP/data
 export IART_VECTORS_DIR=$ROOT/protocol/vectors
+export IART_TLS_SERVER_ADDR=127.0.0.1:$TLS_PORT
+export IART_MTLS_SERVER_ADDR=127.0.0.1:$MTLS_PORT
+export IART_TLS_CA=$TLS/ca.pem
+export IART_TLS_OTHER_CA=$TLS/other-ca.pem
+export IART_TLS_SERVER_CERT=$TLS/server.pem
+export IART_TLS_SERVER_KEY=$TLS/server.key
+export IART_TLS_IMPOSTOR_CERT=$TLS/impostor-server.pem
+export IART_TLS_IMPOSTOR_KEY=$TLS/impostor-server.key
+export IART_TLS_CLIENT_PFX=$TLS/client.pfx
+export IART_TLS_CLIENT_PFX_AES=$TLS/client-aes.pfx
+export IART_TLS_OTHER_CLIENT_PFX=$TLS/other-client.pfx
+export IART_TLS_CLIENT_PFX_PASSWORD=$PFX_PASS
+export IART_TLS_WILDCARD_CERT=$TLS/wildcard.pem
+export IART_TLS_CN_ONLY_CERT=$TLS/cn-only.pem
+export IART_TLS_REPORT=$TMP/tls-report.txt
 export IART_REQUIRE_INTEGRATION=1
 export IART_REQUIRE_VECTORS=1
 export RUST_LOG=${RUST_LOG:-warn}
 
 say "nunit-console"
 cd "$BUILD"
-nunit-console -nologo -labels Iart.Client.Tests.dll -xml="$BUILD/TestResult.xml"
+rc=0
+nunit-console -nologo -labels Iart.Client.Tests.dll -xml="$BUILD/TestResult.xml" || rc=$?
+if [ -s "$IART_TLS_REPORT" ]; then say "TLS: $(cat "$IART_TLS_REPORT")"; fi
+exit "$rc"

@@ -1,7 +1,10 @@
 // The Unity face of the iART client: connects to the haptic bridge and the assist server, samples the
 // bridge's local state at 30 Hz and sends it to the server as STATE, turns every DECISION into an ASSIST for
 // the bridge, maps the therapist's and the patient's keys to the STATE label, and shows the assist state.
-// Every decision it makes is in Iart.Client.Core.SessionLogic, which is unit tested outside Unity.
+// Every decision it makes is in Iart.Client.Core.SessionLogic, which is unit tested outside Unity. The server
+// link can be TLS (the Inspector's "Assist server TLS" fields, or ServerTlsOptions from code); the bridge link
+// is plaintext on loopback.
+using System.IO;
 using Iart.Client.Core;
 using UnityEngine;
 
@@ -28,6 +31,20 @@ namespace Iart.Client
         public string model = "";
         [Tooltip("Empty unless the server was started with a token (--token-file or IART_TOKEN)")]
         public string token = "";
+
+        [Header("Assist server TLS")]
+        [Tooltip("Connect with TLS 1.2 (the server runs with --tls-cert/--tls-key, and not --tls13-only)")]
+        public bool useTls = false;
+        [Tooltip("The name the server's certificate must carry (DNS name or IP address). Empty: serverHost")]
+        public string tlsServerName = "";
+        [Tooltip("The clinic's CA certificate, PEM or DER (import it as .txt or .bytes). Empty and no path: trust the platform's store")]
+        public TextAsset tlsCaCertificate;
+        [Tooltip("Or the CA certificate as a file (PEM or DER); a relative path is under StreamingAssets")]
+        public string tlsCaCertificatePath = "";
+        [Tooltip("Mutual TLS (--tls-client-ca): this client's certificate and key, a .pfx / .p12 file; a relative path is under StreamingAssets")]
+        public string tlsClientPfxPath = "";
+        [Tooltip("Password of the .pfx (stored in the scene: prefer setting it from code)")]
+        public string tlsClientPfxPassword = "";
 
         [Header("Haptic bridge")]
         public string bridgeHost = "127.0.0.1";
@@ -62,6 +79,32 @@ namespace Iart.Client
         /// <summary>The last server or bridge problem (error, disconnect), for display.</summary>
         public string LastProblem { get { return lastProblem; } }
 
+        /// <summary>TLS settings for the server link set from code (e.g. a password that should not be in the
+        /// scene); when set, they replace the Inspector's TLS fields. Takes effect at the next OnEnable.</summary>
+        public TlsOptions ServerTlsOptions { get; set; }
+
+        /// <summary>The server client (null while disabled): its TlsProtocol, State, LastFailure.</summary>
+        public IartClient Server { get { return server; } }
+
+        /// <summary>The TLS options for the server link from the Inspector fields, or null when useTls is off.</summary>
+        public TlsOptions TlsOptionsFromInspector()
+        {
+            if (!useTls) return null;
+            TlsOptions t = new TlsOptions();
+            t.ServerName = tlsServerName ?? "";
+            if (tlsCaCertificate != null) t.CaCertificates = tlsCaCertificate.bytes;
+            t.CaCertificatesPath = ResolvePath(tlsCaCertificatePath);
+            t.ClientCertificatePath = ResolvePath(tlsClientPfxPath);
+            t.ClientCertificatePassword = tlsClientPfxPassword ?? "";
+            return t;
+        }
+
+        static string ResolvePath(string p)
+        {
+            if (string.IsNullOrEmpty(p)) return "";
+            return Path.IsPathRooted(p) ? p : Path.Combine(Application.streamingAssetsPath, p);
+        }
+
         void OnEnable()
         {
             logic = new SessionLogic((Mode)(int)mode, 30.0);
@@ -71,7 +114,9 @@ namespace Iart.Client
             cfg.Mode = (Mode)(int)mode;
             cfg.Model = model;
             cfg.Token = token;
-            server = new IartClient(serverHost, serverPort, cfg);
+            ClientOptions serverOptions = IartClient.DefaultOptions();
+            serverOptions.Tls = ServerTlsOptions != null ? ServerTlsOptions : TlsOptionsFromInspector();
+            server = new IartClient(serverHost, serverPort, cfg, serverOptions);
             bridge = new BridgeClient(bridgeHost, bridgePort, cfg.ClientName, 0, null);
             bridge.QueueDeviceStates = false; // the 30 Hz sampler reads LatestDeviceState
             if (trajectoryMm != null && trajectoryMm.Length >= Protocol.MinTrajectoryPoints) SetTrajectory(trajectoryMm);
@@ -122,10 +167,12 @@ namespace Iart.Client
                         AssistCommand off = logic.OnServerLost();
                         bridge.SendAssist(off.On, off.Tracking);
                         lastProblem = ev.Reason;
-                        Debug.LogWarning("iART server: " + ev.Reason);
+                        // A TLS failure that is not retried (certificate, name, configuration) needs a person.
+                        if (ev.TlsError != null && !ev.WillReconnect) Debug.LogError("iART server: " + ev.Reason);
+                        else Debug.LogWarning("iART server: " + ev.Reason);
                         break;
                     case ClientEventKind.Connected:
-                        Debug.Log("iART server: " + ev.Welcome);
+                        Debug.Log("iART server" + (server.UsesTls ? " (" + server.TlsProtocol + ")" : "") + ": " + ev.Welcome);
                         break;
                 }
             }

@@ -19,7 +19,7 @@ namespace Iart.Client.Core
         /// <summary>An ERROR frame from the peer: <see cref="ClientEvent.Error"/>.</summary>
         ServerError,
         /// <summary>The connection is gone (peer closed, reset, dead for the timeout, protocol error, or a
-        /// connect attempt failed): <see cref="ClientEvent.Reason"/>. A reconnect follows unless
+        /// connect attempt failed, a TLS failure in <see cref="ClientEvent.TlsError"/>): <see cref="ClientEvent.Reason"/>. A reconnect follows unless
         /// <see cref="ClientEvent.WillReconnect"/> is false.</summary>
         Disconnected,
     }
@@ -36,6 +36,8 @@ namespace Iart.Client.Core
         public IartServerException Error;
         public string Reason;
         public bool WillReconnect;
+        /// <summary>Disconnected: the TLS failure that ended the connection attempt, or null.</summary>
+        public IartTlsException TlsError;
 
         public override string ToString()
         {

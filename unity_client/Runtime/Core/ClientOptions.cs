@@ -1,10 +1,12 @@
-// Timing knobs of the two clients: connect timeout, keepalive, dead-connection detection, reconnect back-off.
+// Knobs of the two clients: connect timeout, keepalive, dead-connection detection, reconnect back-off, TLS.
 namespace Iart.Client.Core
 {
     /// <summary>Timing of a client connection. The defaults detect a dead peer within 2 s.</summary>
     public sealed class ClientOptions
     {
-        /// <summary>Give up a TCP connect or a handshake (HELLO to WELCOME) after this long.</summary>
+        /// <summary>Give up a TCP connect, a TLS handshake or a hello (HELLO to WELCOME) after this long (each
+        /// step gets the whole time). Keep it under the server's `--hello-timeout` (5 s), which covers the TLS
+        /// handshake and the HELLO together.</summary>
         public int ConnectTimeoutMs = 2000;
         /// <summary>Send a keepalive (PING to the server, HEARTBEAT to the bridge) when nothing was sent for
         /// this long. The bridge's watchdog cuts the force after 250 ms of silence, so keep it below that for
@@ -22,10 +24,15 @@ namespace Iart.Client.Core
         public int QueueCapacity = 4096;
         /// <summary>How often the receive thread wakes to check timers.</summary>
         public int PollIntervalMs = 10;
+        /// <summary>TLS for this connection (the assist server's `--tls-cert`), or null for plaintext (the
+        /// default). iart-bridge speaks no TLS: leave it null for a <see cref="BridgeClient"/>.</summary>
+        public TlsOptions Tls;
 
         public ClientOptions Clone()
         {
-            return (ClientOptions)MemberwiseClone();
+            ClientOptions o = (ClientOptions)MemberwiseClone();
+            if (Tls != null) o.Tls = Tls.Clone();
+            return o;
         }
     }
 }

@@ -1,4 +1,5 @@
-// Exceptions of the client: a frame that cannot be decoded or encoded, and an ERROR sent by the peer.
+// Exceptions of the client: a frame that cannot be decoded or encoded, an ERROR sent by the peer, and a TLS
+// handshake that failed.
 using System;
 
 namespace Iart.Client.Core
@@ -130,6 +131,67 @@ namespace Iart.Client.Core
                 case 11: return "device force error";
                 default: return "unknown code";
             }
+        }
+    }
+
+    /// <summary>Why a TLS connection could not be set up (<see cref="IartTlsException.Kind"/>).</summary>
+    public enum TlsFailure
+    {
+        /// <summary>The <see cref="TlsOptions"/> cannot be used: a CA or .pfx file that is missing or unreadable,
+        /// a wrong .pfx password, a client certificate without its private key. Not retried.</summary>
+        Configuration,
+        /// <summary>The server's certificate does not chain to the trusted CA (or the platform's store does not
+        /// trust it), is expired or not yet valid, has a bad signature, or is not a TLS server certificate. Not
+        /// retried: an impostor or a misconfigured server does not fix itself.</summary>
+        ServerCertificateUntrusted,
+        /// <summary>The server's certificate is trusted but does not carry the server name (DNS name or IP
+        /// address in subjectAltName). Not retried.</summary>
+        ServerNameMismatch,
+        /// <summary>The server asked for a client certificate (mutual TLS, <c>--tls-client-ca</c>) and none is
+        /// configured. Not retried.</summary>
+        ClientCertificateRequired,
+        /// <summary>The server refused the client certificate (not issued by its client CA, expired, not for
+        /// client authentication). Not retried.</summary>
+        ClientCertificateRejected,
+        /// <summary>TLS is on, but the peer answered the TLS hello with something else: a plaintext iART server
+        /// (no <c>--tls-cert</c>) or another program. Not retried.</summary>
+        NotTlsServer,
+        /// <summary>TLS is off, but the server answered the plaintext HELLO with a TLS alert: it runs with
+        /// <c>--tls-cert</c>; turn TLS on. Not retried.</summary>
+        ServerRequiresTls,
+        /// <summary>The server speaks no protocol version (or cipher suite) the client offers, e.g. a server run
+        /// with <c>--tls13-only</c> and a Unity/Mono client, which speaks TLS 1.2. Not retried.</summary>
+        ProtocolMismatch,
+        /// <summary>The handshake did not finish within <see cref="ClientOptions.ConnectTimeoutMs"/> (a hung or
+        /// overloaded server). Retried with the reconnect back-off.</summary>
+        Timeout,
+        /// <summary>Any other handshake failure: the connection was closed or reset during the handshake, an
+        /// unexpected alert. Retried with the reconnect back-off.</summary>
+        HandshakeFailed,
+    }
+
+    /// <summary>A TLS connection that could not be set up: the kind, whether the client retries it, and the
+    /// runtime's own error text. Thrown by the blocking <c>Connect(timeoutMs)</c>; the
+    /// <see cref="ClientEventKind.Disconnected"/> event carries it in <see cref="ClientEvent.TlsError"/>.</summary>
+    public class IartTlsException : Exception
+    {
+        public readonly TlsFailure Kind;
+        /// <summary>The runtime's message (SslStream / its TLS library), or null.</summary>
+        public readonly string Detail;
+
+        public IartTlsException(TlsFailure kind, string message, string detail, Exception inner)
+            : base(message, inner)
+        {
+            Kind = kind;
+            Detail = detail;
+        }
+
+        /// <summary>Whether reconnecting can help: only for <see cref="TlsFailure.Timeout"/> and
+        /// <see cref="TlsFailure.HandshakeFailed"/>. A certificate or a configuration that fails now fails the
+        /// same way on every attempt, so the client stops (<see cref="ConnectionState.Stopped"/>).</summary>
+        public bool Retryable
+        {
+            get { return Kind == TlsFailure.Timeout || Kind == TlsFailure.HandshakeFailed; }
         }
     }
 }

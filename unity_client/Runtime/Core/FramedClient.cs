@@ -1,11 +1,14 @@
-// The connection machinery both clients share: one background thread that connects, sends the hello, reads
-// frames, keeps the link alive, detects a dead peer and reconnects with back-off; sends from any thread under
-// a lock; everything received goes to a bounded queue that the main thread drains.
+// The connection machinery both clients share: one background thread that connects (TCP, then TLS when
+// ClientOptions.Tls is set), sends the hello, reads frames, keeps the link alive, detects a dead peer and
+// reconnects with back-off; sends from any thread under a lock; everything received goes to a bounded queue
+// that the main thread drains.
 using System;
 using System.Diagnostics;
 using System.IO;
 using System.Net;
 using System.Net.Sockets;
+using System.Security.Authentication;
+using System.Security.Cryptography.X509Certificates;
 using System.Threading;
 
 namespace Iart.Client.Core
@@ -20,7 +23,8 @@ namespace Iart.Client.Core
         /// <summary>Waiting before the next connect attempt.</summary>
         Backoff,
         /// <summary>Stopped for good: <see cref="FramedClient.Close"/>, a BYE, a fatal error that a retry cannot
-        /// fix (codes 2, 3, 4), or AutoReconnect off.</summary>
+        /// fix (codes 2, 3, 4; a TLS failure other than a timeout or a broken-off handshake, see
+        /// <see cref="IartTlsException.Retryable"/>), or AutoReconnect off.</summary>
         Stopped,
     }
 
@@ -38,7 +42,9 @@ namespace Iart.Client.Core
         readonly ManualResetEvent stopSignal = new ManualResetEvent(false);
         readonly ManualResetEvent handshakeSignal = new ManualResetEvent(false);
         Thread thread;
-        Socket socket;
+        Transport transport;
+        TlsMaterial tlsMaterial;
+        volatile Transport lastTransport;
         volatile bool stopping;
         volatile bool stopAfterClose;
         volatile ConnectionState state = ConnectionState.Idle;
@@ -83,6 +89,25 @@ namespace Iart.Client.Core
             get { return lastFailure; }
         }
 
+        /// <summary>True when the connection is (to be) TLS (<see cref="ClientOptions.Tls"/> set).</summary>
+        public bool UsesTls
+        {
+            get { return Options.Tls != null; }
+        }
+
+        /// <summary>The TLS version of the current (or last) connection: None before the first TLS handshake
+        /// and for plaintext. Unity and Mono negotiate Tls12.</summary>
+        public SslProtocols TlsProtocol
+        {
+            get { Transport t = lastTransport; return t != null ? t.Protocol : SslProtocols.None; }
+        }
+
+        /// <summary>The server certificate the current (or last) TLS connection validated, or null.</summary>
+        public X509Certificate2 TlsServerCertificate
+        {
+            get { Transport t = lastTransport; return t != null ? t.RemoteCertificate : null; }
+        }
+
         /// <summary>Events dropped because the main thread did not drain the queue.</summary>
         public long DroppedEvents
         {
@@ -113,6 +138,8 @@ namespace Iart.Client.Core
         /// <summary>Start and block until the first handshake completes (for tools and tests; in Unity prefer
         /// <see cref="Start"/> and wait for the Connected event).</summary>
         /// <exception cref="IartServerException">the peer answered the hello with an ERROR.</exception>
+        /// <exception cref="IartTlsException">the TLS handshake failed in a way that is not retried (or any way,
+        /// with AutoReconnect off).</exception>
         /// <exception cref="TimeoutException">no handshake within the timeout.</exception>
         protected Message StartAndWait(int timeoutMs)
         {
@@ -158,13 +185,12 @@ namespace Iart.Client.Core
         {
             lock (sendLock)
             {
-                Socket s = socket;
-                if (s == null) return false;
+                Transport t = transport;
+                if (t == null) return false;
                 if (!duringHandshake && state != ConnectionState.Connected) return false;
                 try
                 {
-                    int off = 0;
-                    while (off < frame.Length) off += s.Send(frame, off, frame.Length - off, SocketFlags.None);
+                    t.Write(frame, 0, frame.Length);
                     Interlocked.Exchange(ref lastSentMs, NowMs);
                     return true;
                 }
@@ -173,7 +199,7 @@ namespace Iart.Client.Core
                     if (e is SocketException || e is ObjectDisposedException || e is IOException)
                     {
                         lastFailure = "send failed: " + e.Message;
-                        try { s.Shutdown(SocketShutdown.Both); } catch (Exception) { }
+                        t.Abort();
                         return false;
                     }
                     throw;
@@ -248,11 +274,27 @@ namespace Iart.Client.Core
             {
                 bool retry = true;
                 string reason;
+                IartTlsException tlsError = null;
                 welcomedThisConnection = false;
                 try
                 {
                     RunOneConnection();
                     reason = "connection closed";
+                }
+                catch (IartTlsException e)
+                {
+                    // A certificate, a configuration or a protocol mismatch fails the same way next time: stop.
+                    // A timeout or a handshake that broke off is retried like a failed TCP connect.
+                    reason = e.Message;
+                    retry = e.Retryable;
+                    tlsError = e;
+                    if (!retry || !Options.AutoReconnect)
+                    {
+                        lock (stateLock)
+                        {
+                            if (handshakeReply == null && handshakeError == null) handshakeError = e;
+                        }
+                    }
                 }
                 catch (IartServerException e)
                 {
@@ -304,6 +346,7 @@ namespace Iart.Client.Core
                     ev.Kind = ClientEventKind.Disconnected;
                     ev.Reason = reason;
                     ev.WillReconnect = again;
+                    ev.TlsError = tlsError;
                     Enqueue(ev);
                 }
                 if (!again) break;
@@ -325,11 +368,29 @@ namespace Iart.Client.Core
         void RunOneConnection()
         {
             state = ConnectionState.Connecting;
+            TlsOptions tls = Options.Tls;
+            if (tls != null && tlsMaterial == null)
+                tlsMaterial = TlsMaterial.Load(tls, string.Format("the {0} at {1}:{2}", peerName, Host, Port));
             Socket s = Connect();
-            lock (sendLock) socket = s;
+            Transport t;
+            if (tls == null)
+            {
+                t = new PlainTransport(s);
+            }
+            else
+            {
+                // Its own ConnectTimeoutMs, like the TCP connect before it and the HELLO -> reply after it.
+                t = TlsHandshake.Run(s, tls, tlsMaterial, Host, Port, peerName, Options.ConnectTimeoutMs, stopSignal);
+                if (t == null) return; // Close() during the handshake
+            }
+            lock (sendLock) transport = t;
+            lastTransport = t;
             if (stopping) return;
             FrameReader reader = new FrameReader();
-            byte[] buf = new byte[16384];
+            byte[] buf = t.Buffer;
+            // Plaintext: the first bytes of the reply, to recognise a TLS server's alert.
+            byte[] first = tls == null ? new byte[3] : null;
+            int firstN = 0;
             if (!SendFrame(Codec.Encode(MakeHello()), true))
                 throw new IOException("could not send the hello to the " + peerName + ": " + lastFailure);
             long helloAt = NowMs;
@@ -337,16 +398,26 @@ namespace Iart.Client.Core
             bool welcomed = false;
             while (!stopping)
             {
-                bool readable = s.Poll(Options.PollIntervalMs * 1000, SelectMode.SelectRead);
-                if (readable)
+                int n = t.Receive(Options.PollIntervalMs);
+                if (n >= 0)
                 {
-                    int n = s.Receive(buf, 0, buf.Length, SocketFlags.None);
                     if (n == 0)
                     {
                         if (ClosedCleanly) return;
-                        throw new PeerClosedException(string.Format("the {0} at {1}:{2} closed the connection", peerName, Host, Port));
+                        throw new PeerClosedException(string.Format("the {0} at {1}:{2} closed the connection{3}", peerName, Host, Port,
+                            welcomed ? "" : tls == null ? " before answering the hello (a server with --tls-cert closes " +
+                            "plaintext clients: turn TLS on)" : " before answering the hello"));
                     }
                     lastRecvMs = NowMs;
+                    if (first != null && firstN < first.Length)
+                    {
+                        for (int i = 0; i < n && firstN < first.Length; i++) first[firstN++] = buf[i];
+                        if (firstN == first.Length && LooksLikeTlsRecord(first))
+                            throw new IartTlsException(TlsFailure.ServerRequiresTls, string.Format(
+                                "the {0} at {1}:{2} speaks TLS (it answered the plaintext HELLO with a TLS record, " +
+                                "{3:x2} {4:x2} {5:x2}): turn TLS on (ClientOptions.Tls, or useTls on the behaviour)",
+                                peerName, Host, Port, first[0], first[1], first[2]), null, null);
+                    }
                     reader.Feed(buf, 0, n);
                     Message m;
                     while ((m = reader.Next()) != null)
@@ -418,6 +489,14 @@ namespace Iart.Client.Core
             }
         }
 
+        /// <summary>A TLS record header (alert 21 or handshake 22, version 3.1-3.4). An iART frame cannot start
+        /// so: its third byte is bits 16-23 of a length of at most 65536, so 0 or 1, and a length with a 1 there
+        /// and 0x03 in bits 8-15 is over the limit.</summary>
+        static bool LooksLikeTlsRecord(byte[] b)
+        {
+            return (b[0] == 21 || b[0] == 22) && b[1] == 3 && b[2] >= 1 && b[2] <= 4;
+        }
+
         /// <summary>Whether reconnecting can help after this fatal error: not for a bad version, patient,
         /// model or token (codes 2, 3, 4); yes for busy, storage, malformed.</summary>
         public static bool IsRetryable(IartServerException e)
@@ -481,15 +560,14 @@ namespace Iart.Client.Core
 
         void CloseSocket()
         {
-            Socket s;
+            Transport t;
             lock (sendLock)
             {
-                s = socket;
-                socket = null;
+                t = transport;
+                transport = null;
             }
-            if (s == null) return;
-            try { s.Shutdown(SocketShutdown.Both); } catch (Exception) { }
-            try { s.Close(); } catch (Exception) { }
+            if (t == null) return;
+            t.Close();
         }
 
         /// <summary>The peer closed the TCP connection.</summary>

@@ -106,6 +106,8 @@ namespace Iart.Client.Core
 
         /// <summary>Start and block until WELCOME (tools and tests).</summary>
         /// <exception cref="IartServerException">the server refused the HELLO (bad patient, version, token, busy).</exception>
+        /// <exception cref="IartTlsException">TLS could not be set up (untrusted certificate, name mismatch, client
+        /// certificate required or refused, not a TLS server, ...; see <see cref="TlsFailure"/>).</exception>
         /// <exception cref="TimeoutException">no WELCOME in time.</exception>
         public WelcomeMsg Connect(int timeoutMs)
         {

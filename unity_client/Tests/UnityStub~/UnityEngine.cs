@@ -56,8 +56,18 @@ namespace UnityEngine
     {
         public static void Log(object m) { throw new NotSupportedException(); }
         public static void LogWarning(object m) { throw new NotSupportedException(); }
+        public static void LogError(object m) { throw new NotSupportedException(); }
     }
-    public static class Application { public static string productName { get { throw new NotSupportedException(); } } }
+    public static class Application
+    {
+        public static string productName { get { throw new NotSupportedException(); } }
+        public static string streamingAssetsPath { get { throw new NotSupportedException(); } }
+    }
+    public class TextAsset : Object
+    {
+        public byte[] bytes { get { throw new NotSupportedException(); } }
+        public string text { get { throw new NotSupportedException(); } }
+    }
     [AttributeUsage(AttributeTargets.Field)] public class HeaderAttribute : Attribute { public HeaderAttribute(string h) { } }
     [AttributeUsage(AttributeTargets.Field)] public class TooltipAttribute : Attribute { public TooltipAttribute(string t) { } }
     [AttributeUsage(AttributeTargets.Class)] public class AddComponentMenu : Attribute { public AddComponentMenu(string m) { } }
