@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use clap::Parser;
+use iart_core::auth::parse_secret;
 use iart_core::control::Phase;
 
 use crate::control::{
@@ -49,10 +50,15 @@ pub struct Args {
     /// HD_DEFAULT_DEVICE).
     #[arg(long, default_value = "sim")]
     pub device: String,
-    /// Address to listen on. Only a loopback address (127.0.0.0/8, ::1): the bridge has no authentication
-    /// yet, and whoever connects drives the device's force.
+    /// Address to listen on. A loopback address (127.0.0.0/8, ::1) unless a token is given: whoever
+    /// connects drives the device's force.
     #[arg(long, default_value = "127.0.0.1:5556")]
     pub addr: SocketAddr,
+    /// File whose first line is the secret every BRIDGE_HELLO must carry (else the IART_BRIDGE_TOKEN
+    /// environment variable; neither = no authentication, loopback only). Not a flag value: argv is
+    /// visible to every user in /proc.
+    #[arg(long, value_name = "PATH")]
+    pub token_file: Option<std::path::PathBuf>,
     /// Stiffness Kp, N/mm (Touch limit ~0.5 N/mm; at most 1).
     #[arg(long, default_value_t = DEFAULT_KP_N_PER_MM)]
     pub kp: f64,
@@ -116,9 +122,14 @@ pub struct Settings {
     pub addr: SocketAddr,
     pub default_stream_hz: u16,
     pub idle_timeout: Duration,
+    /// The secret BRIDGE_HELLO must carry, if any.
+    pub token: Option<String>,
     /// `Some(duration)` for `--stats`.
     pub stats: Option<Duration>,
 }
+
+/// The environment variable holding the bridge's secret when no `--token-file` is given.
+pub const TOKEN_ENV: &str = "IART_BRIDGE_TOKEN";
 
 /// Parse `sim` / `openhaptics[:NAME]`.
 pub fn parse_device(spec: &str, args: &Args) -> anyhow::Result<DeviceSpec> {
@@ -141,8 +152,30 @@ pub fn parse_device(spec: &str, args: &Args) -> anyhow::Result<DeviceSpec> {
 }
 
 impl Args {
-    /// Validate the flags (messages name the flag).
+    /// Validate the flags (messages name the flag), the token read from `--token-file` or
+    /// `IART_BRIDGE_TOKEN`.
     pub fn settings(&self) -> anyhow::Result<Settings> {
+        self.settings_with_env(|k| std::env::var(k).ok())
+    }
+
+    /// As [`settings`](Self::settings), with the environment given (for tests).
+    pub fn settings_with_env(
+        &self,
+        env: impl Fn(&str) -> Option<String>,
+    ) -> anyhow::Result<Settings> {
+        let token = match &self.token_file {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("--token-file {}", path.display()))?;
+                Some(parse_secret(&text).with_context(|| {
+                    format!(
+                        "--token-file {}: line 1 is empty (expected the shared secret)",
+                        path.display()
+                    )
+                })?)
+            }
+            None => env(TOKEN_ENV).and_then(|t| parse_secret(&t)),
+        };
         let servo = ServoConfig {
             kp: self.kp,
             kd: self.kd,
@@ -153,11 +186,11 @@ impl Args {
             max_dt_s: DEFAULT_MAX_DT_S,
         };
         servo.validate()?;
-        if !self.addr.ip().is_loopback() {
+        if !self.addr.ip().is_loopback() && token.is_none() {
             bail!(
-                "--addr {}: not a loopback address, refused: the bridge has no authentication, so anyone who \
-                 can reach it could drive the device's force; run it on the machine of the Unity task and \
-                 listen on 127.0.0.1",
+                "--addr {}: not a loopback address, refused without a token: anyone who can reach it could \
+                 drive the device's force; listen on 127.0.0.1 (the machine of the Unity task), or give \
+                 --token-file (or {TOKEN_ENV})",
                 self.addr
             );
         }
@@ -219,6 +252,7 @@ impl Args {
             addr: self.addr,
             default_stream_hz: self.stream_hz,
             idle_timeout: Duration::from_secs_f64(self.idle_timeout_s),
+            token,
             stats,
         })
     }
@@ -246,10 +280,12 @@ async fn serve(settings: Settings) -> anyhow::Result<()> {
     let mut cfg = ServerConfig::for_runner(&runner);
     cfg.default_stream_hz = settings.default_stream_hz;
     cfg.idle_timeout = settings.idle_timeout;
+    cfg.token = settings.token.clone();
     tracing::info!(
         addr = %listener.local_addr()?,
         device = %cfg.device,
         max_force_n = cfg.max_force_n,
+        auth = cfg.token.is_some(),
         "iart-bridge listening"
     );
     let result = server::run(listener, runner.link(), cfg, crate::shutdown::signal()).await;

@@ -55,6 +55,10 @@
 //!   gets ERROR 2; a malformed frame gets ERROR 1; a client-to-server or bridge-to-client message type
 //!   sent to the bridge gets ERROR 1 (unknown type for the bridge). All of these are fatal and the bridge
 //!   closes the connection. `stream_hz` 0 means 30; values above 1000 are served at 1000.
+//! - **Token.** With a secret (`--token-file`, `IART_BRIDGE_TOKEN`; required beyond the loopback),
+//!   BRIDGE_HELLO must carry it in its optional trailing `token` (`protocol/README.md` decision 18): a
+//!   missing or wrong one is fatal ERROR 4, and that address's next BRIDGE_HELLO waits as after wrong
+//!   tokens on the assist server ([`iart_core::auth`]).
 //! - **Device faults.** An HD force error (0x02xx: warm motors, force, impulse or velocity over the
 //!   device's limit) is counted, ramps assistance off and latches it off until the client commands it
 //!   off ([`control::Servo::force_error`]); the loop goes on and the client gets a non-fatal ERROR 11,

@@ -3,6 +3,7 @@
 //! HEARTBEAT frames into calls on the runner's [`Link`], streams DEVICE_STATE at the client's rate, and
 //! answers bad input with the spec's ERROR frames. It stops on `shutdown` or when the device faults.
 
+use iart_core::auth::{token_matches, AuthBackoff};
 use std::future::Future;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -44,6 +45,9 @@ pub struct ServerConfig {
     pub idle_timeout: Duration,
     /// A servo that has not ticked for this long is a fatal fault ([`crate::runner::Link::check_servo`]).
     pub servo_stall: Duration,
+    /// Shared secret BRIDGE_HELLO must carry (`protocol/README.md` decision 18); `None` = none asked
+    /// (a token sent anyway is ignored), which the CLI allows on loopback addresses only.
+    pub token: Option<String>,
 }
 
 impl ServerConfig {
@@ -56,6 +60,7 @@ impl ServerConfig {
             default_stream_hz: DEFAULT_STREAM_HZ,
             idle_timeout: DEFAULT_IDLE_TIMEOUT,
             servo_stall: crate::runner::DEFAULT_STALL,
+            token: None,
         }
     }
 }
@@ -82,6 +87,7 @@ pub async fn run(
     let (done_tx, mut done_rx) = mpsc::channel::<()>(1);
     let busy = Arc::new(AtomicBool::new(false));
     let cfg = Arc::new(cfg);
+    let backoff = Arc::new(std::sync::Mutex::new(AuthBackoff::default()));
     let mut fault_check = interval(Duration::from_millis(20));
     tokio::pin!(shutdown);
     let mut accept_failures = 0u32;
@@ -125,6 +131,8 @@ pub async fn run(
                     _done: done_tx.clone(),
                     slot: SlotGuard(Arc::clone(&busy)),
                     peer: peer.to_string(),
+                    peer_ip: peer.ip(),
+                    backoff: Arc::clone(&backoff),
                 };
                 tokio::spawn(handler.run(socket));
             }
@@ -233,6 +241,10 @@ struct Handler {
     slot: SlotGuard,
     /// For logs.
     peer: String,
+    /// For the backoff after wrong tokens.
+    peer_ip: std::net::IpAddr,
+    /// Wrong tokens per address (shared by every connection).
+    backoff: Arc<std::sync::Mutex<AuthBackoff>>,
 }
 
 /// What handling one frame led to.
@@ -245,6 +257,11 @@ enum Next {
 }
 
 impl Handler {
+    /// The wrong-token record (a poisoned lock still holds a usable record).
+    fn backoff(&self) -> std::sync::MutexGuard<'_, AuthBackoff> {
+        self.backoff.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
     async fn run(mut self, socket: TcpStream) {
         let (rd, wr) = socket.into_split();
         let mut input = FramedRead::new(rd, IartCodec::new());
@@ -298,6 +315,14 @@ impl Handler {
                         Some(Ok(m)) => m,
                     };
                     deadline = Instant::now() + self.cfg.idle_timeout;
+                    if let (Message::BridgeHello(_), Some(_), false) = (&msg, &self.cfg.token, hello_done) {
+                        // An address that has just given wrong tokens waits before its HELLO is checked.
+                        let wait = self.backoff().wait(self.peer_ip, std::time::Instant::now());
+                        if !wait.is_zero() {
+                            tracing::debug!(peer = %self.peer, ?wait, "BRIDGE_HELLO after failed ones: waiting");
+                            tokio::time::sleep(wait).await;
+                        }
+                    }
                     let next = self.handle(msg, &mut hello_done, &mut stream);
                     match next {
                         Next::Continue => {}
@@ -367,6 +392,22 @@ impl Handler {
                             h.version
                         ),
                     ));
+                }
+                if let Some(expected) = self.cfg.token.as_deref() {
+                    let now = std::time::Instant::now();
+                    if !h
+                        .token
+                        .as_deref()
+                        .is_some_and(|t| token_matches(t, expected))
+                    {
+                        self.backoff().failed(self.peer_ip, now);
+                        return Next::Fatal(ErrorMsg::new(
+                            ErrorCode::Auth,
+                            0,
+                            "authentication failed: wrong or missing token",
+                        ));
+                    }
+                    self.backoff().succeeded(self.peer_ip);
                 }
                 *hello_done = true;
                 let hz = match h.stream_hz {

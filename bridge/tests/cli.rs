@@ -7,6 +7,7 @@ fn bridge(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_iart-bridge"))
         .args(args)
         .env_remove("IART_LIBHD")
+        .env_remove("IART_BRIDGE_TOKEN")
         .output()
         .expect("run iart-bridge")
 }
@@ -67,6 +68,39 @@ fn out_of_range_flags_are_refused_naming_the_flag() {
         assert!(!o.status.success(), "{args:?} was accepted");
         assert!(stderr(&o).contains(flag), "{args:?}: {}", stderr(&o));
     }
+}
+
+#[test]
+fn beyond_the_loopback_the_bridge_needs_a_token_from_a_file_or_the_environment() {
+    let dir = tempfile::tempdir().unwrap();
+    let token = dir.path().join("token");
+    std::fs::write(&token, "s3cret\n").unwrap();
+    let t = token.to_str().unwrap();
+    // `--stats` validates every flag, then runs the servo headless without listening.
+    let stats = ["--stats", "--stats-seconds", "0.2", "--no-realtime"];
+    let with_file: Vec<&str> = ["--addr", "0.0.0.0:5556", "--token-file", t]
+        .into_iter()
+        .chain(stats)
+        .collect();
+    let o = bridge(&with_file);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = Command::new(env!("CARGO_BIN_EXE_iart-bridge"))
+        .args(["--addr", "0.0.0.0:5556"])
+        .args(stats)
+        .env("IART_BRIDGE_TOKEN", "s3cret")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::write(&token, "\n").unwrap();
+    let o = bridge(&with_file);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--token-file") && stderr(&o).contains("line 1 is empty"),
+        "{}",
+        stderr(&o)
+    );
+    let o = bridge(&["--token", "s3cret"]);
+    assert!(!o.status.success(), "no secret on argv");
 }
 
 #[test]

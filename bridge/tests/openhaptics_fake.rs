@@ -265,6 +265,7 @@ fn server_returns_the_device_fault_and_closes_the_client() {
             version: 1,
             client: "fault-test".into(),
             stream_hz: 100,
+            token: None,
         }))
         .await
         .unwrap();
@@ -330,6 +331,7 @@ fn a_force_error_reaches_the_client_as_one_non_fatal_error_and_holds_assistance_
             version: 1,
             client: "force-error-test".into(),
             stream_hz: 100,
+            token: None,
         }))
         .await
         .unwrap();

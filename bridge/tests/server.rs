@@ -37,6 +37,20 @@ impl Bridge {
 
     /// As [`Bridge::start_with_period`], with the server's idle timeout (and send deadline) set.
     async fn start_with(follow: bool, period: Duration, idle: Option<Duration>) -> Bridge {
+        Bridge::start_configured(follow, period, |c| {
+            if let Some(idle) = idle {
+                c.idle_timeout = idle;
+            }
+        })
+        .await
+    }
+
+    /// A bridge whose server configuration `configure` adjusts.
+    async fn start_configured(
+        follow: bool,
+        period: Duration,
+        configure: impl FnOnce(&mut ServerConfig),
+    ) -> Bridge {
         let mut sim = SimConfig::preset(5, "circle", 11).unwrap();
         sim.follow_trajectory = follow;
         let sim_curve = sim.curve.clone();
@@ -51,9 +65,7 @@ impl Bridge {
         let addr = listener.local_addr().unwrap();
         let (tx, rx) = oneshot::channel::<()>();
         let mut server_cfg = ServerConfig::for_runner(&runner);
-        if let Some(idle) = idle {
-            server_cfg.idle_timeout = idle;
-        }
+        configure(&mut server_cfg);
         let server = tokio::spawn(server::run(
             listener,
             runner.link(),
@@ -87,10 +99,30 @@ impl Bridge {
                 version: 1,
                 client: "next".into(),
                 stream_hz: 200,
+                token: None,
             }))
             .await;
             match n.next().await {
                 Some(Message::BridgeWelcome(_)) => return n,
+                Some(Message::Error(e)) if e.code == 7 => {
+                    tokio::time::sleep(Duration::from_millis(2)).await
+                }
+                other => panic!("expected BRIDGE_WELCOME or ERROR 7, got {other:?}"),
+            }
+        }
+    }
+
+    /// As [`Bridge::next_client`], sending `token`; panics if the handshake takes 100 ms or more (the
+    /// backoff after wrong tokens would).
+    async fn next_client_with_token(&self, token: &str) -> Client {
+        loop {
+            let mut n = self.client().await;
+            let started = Instant::now();
+            match hello_with_token(&mut n, Some(token)).await {
+                Some(Message::BridgeWelcome(_)) => {
+                    assert!(started.elapsed() < Duration::from_millis(100));
+                    return n;
+                }
                 Some(Message::Error(e)) if e.code == 7 => {
                     tokio::time::sleep(Duration::from_millis(2)).await
                 }
@@ -122,6 +154,7 @@ impl Client {
             version: 1,
             client: "test".into(),
             stream_hz,
+            token: None,
         }))
         .await;
         match self.next().await {
@@ -268,6 +301,7 @@ async fn a_second_client_is_refused_busy_until_the_first_leaves() {
                 version: 1,
                 client: "third".into(),
                 stream_hz: 30,
+                token: None,
             }))
             .await;
         match third.next_non_state().await {
@@ -301,6 +335,7 @@ async fn frames_before_hello_repeated_hello_and_bad_versions_get_error_2() {
         version: 1,
         client: "again".into(),
         stream_hz: 30,
+        token: None,
     }))
     .await;
     let e = c.expect_error(2, true).await;
@@ -312,6 +347,7 @@ async fn frames_before_hello_repeated_hello_and_bad_versions_get_error_2() {
         version: 2,
         client: "future".into(),
         stream_hz: 30,
+        token: None,
     }))
     .await;
     let e = c.expect_error(2, true).await;
@@ -573,6 +609,7 @@ async fn a_client_that_keeps_sending_but_never_reads_loses_the_slot() {
         version: 1,
         client: "stuck".into(),
         stream_hz: server::MAX_STREAM_HZ,
+        token: None,
     }))
     .await
     .unwrap();
@@ -595,4 +632,63 @@ async fn a_client_that_keeps_sending_but_never_reads_loses_the_slot() {
     // The slot is free: the next client gets its BRIDGE_WELCOME.
     let _next = bridge.next_client().await;
     bridge.shutdown().await;
+}
+
+/// BRIDGE_HELLO with `token`; the reply.
+async fn hello_with_token(c: &mut Client, token: Option<&str>) -> Option<Message> {
+    c.send(Message::BridgeHello(BridgeHello {
+        version: 1,
+        client: "tablet".into(),
+        stream_hz: 30,
+        token: token.map(str::to_string),
+    }))
+    .await;
+    c.next().await
+}
+
+#[tokio::test]
+async fn a_bridge_with_a_token_admits_only_the_right_one_and_slows_down_the_wrong_ones() {
+    let b = Bridge::start_configured(false, RunnerConfig::default().period, |c| {
+        c.token = Some("s3cret".into())
+    })
+    .await;
+    for token in [None, Some("guess"), Some("")] {
+        let mut c = b.client().await;
+        match hello_with_token(&mut c, token).await {
+            Some(Message::Error(e)) => {
+                assert_eq!((e.code, e.fatal), (4, 1), "{e:?}");
+                assert!(e.message.contains("token"), "{e:?}");
+            }
+            other => panic!("token {token:?}: expected ERROR 4, got {other:?}"),
+        }
+        assert!(c.next().await.is_none(), "closed after ERROR 4");
+    }
+    // Three wrong ones in a row: the next BRIDGE_HELLO waits 400 ms (100 ms doubling) before it is
+    // checked, even with the right token.
+    let mut c = b.client().await;
+    let started = Instant::now();
+    match hello_with_token(&mut c, Some("s3cret")).await {
+        Some(Message::BridgeWelcome(_)) => {}
+        other => panic!("expected BRIDGE_WELCOME, got {other:?}"),
+    }
+    let waited = started.elapsed();
+    assert!(waited >= Duration::from_millis(350), "{waited:?}");
+    drop(c);
+    // The right token cleared the record: the next client is not slowed.
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let mut c = b.next_client_with_token("s3cret").await;
+    c.send(Message::Heartbeat).await;
+    b.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_bridge_without_a_token_ignores_one_sent_anyway() {
+    let b = Bridge::start(false).await;
+    let mut c = b.client().await;
+    assert!(matches!(
+        hello_with_token(&mut c, Some("whatever")).await,
+        Some(Message::BridgeWelcome(_))
+    ));
+    drop(c);
+    b.shutdown().await;
 }

@@ -1,12 +1,37 @@
-//! The backoff after failed HELLOs: after the n-th wrong token in a row from one address, that address's
-//! next HELLO is not answered before `min(FIRST · 2ⁿ⁻¹, MAX)` has passed since the failure, so guessing
-//! the shared secret costs time that grows with every miss, while other addresses are not slowed. A right
-//! token clears the address's record; records are forgotten [`FORGET`] after their last failure, and at
-//! most [`MAX_ADDRESSES`] are kept (the oldest goes first). Pure: the caller passes the time in.
+//! Shared-secret authentication, as the assist server and the haptic bridge both do it: the secret's text
+//! form ([`parse_secret`]: the first line of a file or an environment variable), the constant-time check
+//! ([`token_matches`]), and the backoff after failed HELLOs ([`AuthBackoff`]): after the n-th wrong token
+//! in a row from one address, that address's next HELLO is not answered before `min(FIRST · 2ⁿ⁻¹, MAX)`
+//! has passed since the failure, so guessing the secret costs time that grows with every miss, while
+//! other addresses are not slowed. A right token clears the address's record; records are forgotten
+//! [`FORGET`] after their last failure, and at most [`MAX_ADDRESSES`] are kept (the oldest goes first).
+//! Pure: callers read the files and pass the time in.
 
 use std::collections::HashMap;
 use std::net::IpAddr;
 use std::time::{Duration, Instant};
+
+use sha2::{Digest, Sha256};
+
+/// The secret in a token file's text (or an environment variable's value): its first line, without
+/// surrounding whitespace. `None` when that line is empty.
+pub fn parse_secret(text: &str) -> Option<String> {
+    let first = text.lines().next().unwrap_or("").trim();
+    (!first.is_empty()).then(|| first.to_string())
+}
+
+/// Compares two secrets in time independent of where they differ (and of their lengths): both are hashed
+/// and the digests compared without an early exit.
+pub fn token_matches(given: &str, expected: &str) -> bool {
+    let (a, b) = (
+        Sha256::digest(given.as_bytes()),
+        Sha256::digest(expected.as_bytes()),
+    );
+    a.iter()
+        .zip(b.iter())
+        .fold(0u8, |acc, (x, y)| acc | (x ^ y))
+        == 0
+}
 
 /// The wait after the first failure.
 pub const FIRST: Duration = Duration::from_millis(100);
@@ -77,6 +102,22 @@ mod tests {
 
     const A: IpAddr = IpAddr::V4(std::net::Ipv4Addr::new(10, 0, 0, 1));
     const B: IpAddr = IpAddr::V4(std::net::Ipv4Addr::new(10, 0, 0, 2));
+
+    #[test]
+    fn a_token_matches_only_the_same_secret() {
+        assert!(token_matches("s3cret", "s3cret"));
+        assert!(!token_matches("s3cre", "s3cret"));
+        assert!(!token_matches("", "s3cret"));
+        assert!(!token_matches("s3cret ", "s3cret"));
+    }
+
+    #[test]
+    fn the_secret_is_the_first_line_trimmed_and_an_empty_one_is_none() {
+        assert_eq!(parse_secret("s3cret\nignored\n").as_deref(), Some("s3cret"));
+        assert_eq!(parse_secret("  s3cret \r\n").as_deref(), Some("s3cret"));
+        assert_eq!(parse_secret("\nsecond"), None);
+        assert_eq!(parse_secret(""), None);
+    }
 
     #[test]
     fn each_failure_doubles_the_wait_up_to_the_cap_and_only_for_that_address() {

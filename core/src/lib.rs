@@ -4,6 +4,7 @@
 //!
 //! # Layout
 //!
+//! - [`auth`]: the shared secret's text form, its constant-time check and the backoff after wrong ones.
 //! - [`curves`]: reference curves — a 3D polyline resampled to uniform arc length, its CSV form, and a
 //!   library of named curves sized for the Touch workspace.
 //! - [`features`]: the local state `[ex, ey, ez, e, rc, v, is_track]` — closest point on the curve,
@@ -16,6 +17,7 @@
 //!   cell step and vectorisable `exp`/`sigmoid`/`tanh`, shared by the trainer and the native inference
 //!   engine.
 
+pub mod auth;
 pub mod control;
 pub mod curves;
 pub mod fastmath;

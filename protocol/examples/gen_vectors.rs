@@ -58,9 +58,15 @@ fn fields(m: &Message) -> Value {
         Message::Error(e) => json!({
             "code": e.code, "fatal": e.fatal, "seq": e.seq, "message": e.message,
         }),
-        Message::BridgeHello(b) => json!({
-            "version": b.version, "client": b.client, "stream_hz": b.stream_hz,
-        }),
+        Message::BridgeHello(b) => {
+            let mut v = json!({
+                "version": b.version, "client": b.client, "stream_hz": b.stream_hz,
+            });
+            if let Some(t) = &b.token {
+                v["token"] = json!(t);
+            }
+            v
+        }
         Message::Trajectory(t) => json!({
             "points": Value::Array(t.points.iter().map(|p| arr(p)).collect()),
             "radius": f32v(t.radius),
@@ -453,6 +459,7 @@ fn valid_cases() -> Vec<(&'static str, Vec<(&'static str, Message)>)> {
                         version: 1,
                         client: "unity-task".into(),
                         stream_hz: 0,
+                        token: None,
                     }),
                 ),
                 (
@@ -461,6 +468,7 @@ fn valid_cases() -> Vec<(&'static str, Vec<(&'static str, Message)>)> {
                         version: 1,
                         client: "harness".into(),
                         stream_hz: 1000,
+                        token: None,
                     }),
                 ),
                 (
@@ -469,6 +477,7 @@ fn valid_cases() -> Vec<(&'static str, Vec<(&'static str, Message)>)> {
                         version: 1,
                         client: "".into(),
                         stream_hz: 30,
+                        token: None,
                     }),
                 ),
                 (
@@ -477,6 +486,25 @@ fn valid_cases() -> Vec<(&'static str, Vec<(&'static str, Message)>)> {
                         version: 0,
                         client: s1024.clone(),
                         stream_hz: u16::MAX,
+                        token: None,
+                    }),
+                ),
+                (
+                    "with_token",
+                    Message::BridgeHello(BridgeHello {
+                        version: 1,
+                        client: "unity-task".into(),
+                        stream_hz: 0,
+                        token: Some("s3cret".into()),
+                    }),
+                ),
+                (
+                    "empty_token",
+                    Message::BridgeHello(BridgeHello {
+                        version: 1,
+                        client: "harness".into(),
+                        stream_hz: 30,
+                        token: Some(String::new()),
                     }),
                 ),
             ],

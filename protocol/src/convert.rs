@@ -219,8 +219,14 @@ impl fmt::Display for Message {
             ),
             Message::BridgeHello(b) => write!(
                 f,
-                "{name} v{} client={:?} stream_hz={}",
-                b.version, b.client, b.stream_hz
+                "{name} v{} client={:?} stream_hz={} token={}",
+                b.version,
+                b.client,
+                b.stream_hz,
+                match &b.token {
+                    None => "none",
+                    Some(_) => "(given)",
+                }
             ),
             Message::Trajectory(t) => {
                 write!(f, "{name} n={} radius={}", t.points.len(), t.radius)

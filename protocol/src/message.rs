@@ -144,6 +144,9 @@ pub struct BridgeHello {
     pub client: String,
     /// DEVICE_STATE rate; 0 means 30.
     pub stream_hz: u16,
+    /// The bridge's shared secret, an optional trailing `str` (decision 18): `None` = the field is absent
+    /// (the v1 layout every older client sends), which a bridge without a token accepts.
+    pub token: Option<String>,
 }
 
 /// TRAJECTORY (0x22), client -> bridge: the reference curve in the device frame (mm).

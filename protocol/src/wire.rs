@@ -53,7 +53,7 @@ impl Message {
             Message::Decision(_) => 4 + 4 + 1 + 1,
             Message::ByeAck(b) => 4 + s(&b.recording),
             Message::Error(e) => 2 + 1 + 4 + s(&e.message),
-            Message::BridgeHello(b) => 2 + s(&b.client) + 2,
+            Message::BridgeHello(b) => 2 + s(&b.client) + 2 + b.token.as_ref().map_or(0, s),
             Message::Trajectory(t) => 4 + 12 * t.points.len() + 4,
             Message::Assist(_) => 2,
             Message::BridgeWelcome(b) => 2 + s(&b.device) + 4 + 4,
@@ -157,6 +157,9 @@ impl Message {
                 dst.put_u16_le(b.version);
                 put_str(dst, "client", &b.client)?;
                 dst.put_u16_le(b.stream_hz);
+                if let Some(t) = &b.token {
+                    put_str(dst, "token", t)?;
+                }
             }
             Message::Trajectory(t) => {
                 if t.points.len() < MIN_TRAJECTORY_POINTS {
@@ -256,6 +259,13 @@ impl Message {
                 version: r.u16("version")?,
                 client: r.str("client")?,
                 stream_hz: r.u16("stream_hz")?,
+                // Optional trailing field: present exactly when bytes remain (then it must be one whole
+                // `str`, and anything after it is still TrailingBytes).
+                token: if r.buf.is_empty() {
+                    None
+                } else {
+                    Some(r.str("token")?)
+                },
             }),
             ty::TRAJECTORY => {
                 let n = r.u32("n")?;

@@ -79,6 +79,7 @@ fn sample_of_each_type() -> Vec<Message> {
             version: 1,
             client: "unity".into(),
             stream_hz: 0,
+            token: None,
         }),
         Message::Trajectory(Trajectory {
             points: vec![[0.0; 3], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0]],
@@ -227,9 +228,65 @@ fn decode_trailing_bytes_is_error() {
             ProtocolError::Decode(DecodeError::TrailingBytes { message, extra: 1 }) => {
                 assert_eq!(message, msg.name())
             }
+            // BRIDGE_HELLO's optional trailing token (decision 18): a byte after stream_hz starts it.
+            ProtocolError::Decode(DecodeError::Truncated {
+                message: "BRIDGE_HELLO",
+                field: "token",
+                ..
+            }) if matches!(msg, Message::BridgeHello(_)) => {}
             other => panic!("{}: {other}", msg.name()),
         }
     }
+}
+
+#[test]
+fn a_bridge_hello_without_a_token_keeps_the_v1_bytes_and_a_token_is_one_trailing_str() {
+    let v1 = BridgeHello {
+        version: 1,
+        client: "unity".into(),
+        stream_hz: 30,
+        token: None,
+    };
+    let plain = Message::BridgeHello(v1.clone()).to_frame().unwrap();
+    // u32 length, type, u16 version, str client (u16 + 5 bytes), u16 stream_hz: nothing else.
+    assert_eq!(plain.len(), 4 + 1 + 2 + 2 + 5 + 2);
+    let with = Message::BridgeHello(BridgeHello {
+        token: Some("s3cret".into()),
+        ..v1.clone()
+    });
+    let bytes = with.to_frame().unwrap();
+    assert_eq!(&bytes[4..plain.len()], &plain[4..]);
+    assert_eq!(&bytes[plain.len()..], b"\x06\x00s3cret");
+    let mut codec = IartCodec::new();
+    assert_eq!(
+        codec.decode(&mut BytesMut::from(&bytes[..])).unwrap(),
+        Some(with.clone())
+    );
+    // An empty token is present (Some("")), not absent: decoding keeps every byte.
+    let empty = Message::BridgeHello(BridgeHello {
+        token: Some(String::new()),
+        ..v1
+    });
+    let eb = empty.to_frame().unwrap();
+    assert_eq!(eb.len(), plain.len() + 2);
+    assert_eq!(
+        IartCodec::new()
+            .decode(&mut BytesMut::from(&eb[..]))
+            .unwrap(),
+        Some(empty)
+    );
+    // After the token nothing more may follow; a token cut short is truncated.
+    let mut body = bytes[4..].to_vec();
+    body.push(0);
+    assert!(matches!(
+        decode_err(&frame(&body)),
+        ProtocolError::Decode(DecodeError::TrailingBytes { extra: 1, .. })
+    ));
+    let cut = &bytes[4..bytes.len() - 2];
+    assert!(matches!(
+        decode_err(&frame(cut)),
+        ProtocolError::Decode(DecodeError::Truncated { field: "token", .. })
+    ));
 }
 
 #[test]

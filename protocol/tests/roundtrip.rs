@@ -162,13 +162,20 @@ fn error() -> impl Strategy<Value = Message> {
 }
 
 fn bridge_hello() -> impl Strategy<Value = Message> {
-    (any::<u16>(), wire_str(), any::<u16>()).prop_map(|(version, client, stream_hz)| {
-        Message::BridgeHello(BridgeHello {
-            version,
-            client,
-            stream_hz,
+    (
+        any::<u16>(),
+        wire_str(),
+        any::<u16>(),
+        proptest::option::of(wire_str()),
+    )
+        .prop_map(|(version, client, stream_hz, token)| {
+            Message::BridgeHello(BridgeHello {
+                version,
+                client,
+                stream_hz,
+                token,
+            })
         })
-    })
 }
 
 fn trajectory() -> impl Strategy<Value = Message> {

@@ -90,6 +90,15 @@ impl<'a> Fields<'a> {
             .to_owned()
     }
 
+    /// An optional string field: absent is `None`.
+    fn optional_string(&mut self, key: &'static str) -> Option<String> {
+        if self.map.contains_key(key) {
+            Some(self.string(key))
+        } else {
+            None
+        }
+    }
+
     fn f64(&mut self, key: &'static str) -> f64 {
         let ctx = format!("{}: `{key}`", self.ctx);
         float64(self.get(key), &ctx)
@@ -205,6 +214,7 @@ fn parse_fields(ty: u8, map: &Map<String, Value>, ctx: &str) -> Message {
             version: f.u16("version"),
             client: f.string("client"),
             stream_hz: f.u16("stream_hz"),
+            token: f.optional_string("token"),
         }),
         ty::TRAJECTORY => {
             let points = f

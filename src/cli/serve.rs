@@ -8,6 +8,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Args;
 
+use iart_core::auth::parse_secret;
 use iart_model::Backend;
 use iart_server::tls::{ServerTls, TlsFiles};
 use iart_server::{run, ServerConfig};
@@ -119,15 +120,14 @@ impl ServeArgs {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
                     .with_context(|| format!("--token-file {}", path.display()))?;
-                let first = text.lines().next().unwrap_or("").trim().to_string();
-                anyhow::ensure!(
-                    !first.is_empty(),
-                    "--token-file {}: line 1 is empty (expected the shared secret)",
-                    path.display()
-                );
-                Some(first)
+                Some(parse_secret(&text).with_context(|| {
+                    format!(
+                        "--token-file {}: line 1 is empty (expected the shared secret)",
+                        path.display()
+                    )
+                })?)
             }
-            None => env(TOKEN_ENV).filter(|t| !t.trim().is_empty()),
+            None => env(TOKEN_ENV).and_then(|t| parse_secret(&t)),
         };
         let tls = match (&self.tls_cert, &self.tls_key) {
             (Some(cert), Some(key)) => Some(

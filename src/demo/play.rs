@@ -138,6 +138,7 @@ pub async fn play(mut spec: PlaySpec<'_>) -> anyhow::Result<Played> {
             version: VERSION,
             client: "iart-demo".into(),
             stream_hz,
+            token: None,
         }))
         .await
         .context("haptic bridge BRIDGE_HELLO")?;

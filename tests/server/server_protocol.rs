@@ -498,7 +498,7 @@ async fn error_4_token_mismatch() {
 
 #[tokio::test]
 async fn wrong_tokens_slow_down_the_next_hello_from_that_address() {
-    use iart_server::backoff::FIRST;
+    use iart_core::auth::FIRST;
     let fx = fixture();
     let mut cfg = fx.config();
     cfg.token = Some("s3cret".into());

@@ -83,6 +83,11 @@ namespace Iart.Client
         /// scene); when set, they replace the Inspector's TLS fields. Takes effect at the next OnEnable.</summary>
         public TlsOptions ServerTlsOptions { get; set; }
 
+        /// <summary>The haptic bridge's secret, set from code (it does not belong in a scene); null sends none,
+        /// which is right for a bridge on the loopback without --token-file. Takes effect at the next
+        /// OnEnable.</summary>
+        public string BridgeToken { get; set; }
+
         /// <summary>The server client (null while disabled): its TlsProtocol, State, LastFailure.</summary>
         public IartClient Server { get { return server; } }
 
@@ -118,6 +123,7 @@ namespace Iart.Client
             serverOptions.Tls = ServerTlsOptions != null ? ServerTlsOptions : TlsOptionsFromInspector();
             server = new IartClient(serverHost, serverPort, cfg, serverOptions);
             bridge = new BridgeClient(bridgeHost, bridgePort, cfg.ClientName, 0, null);
+            bridge.Token = BridgeToken;
             bridge.QueueDeviceStates = false; // the 30 Hz sampler reads LatestDeviceState
             if (trajectoryMm != null && trajectoryMm.Length >= Protocol.MinTrajectoryPoints) SetTrajectory(trajectoryMm);
             bridge.Start();

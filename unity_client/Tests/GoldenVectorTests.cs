@@ -101,7 +101,7 @@ namespace Iart.Client.Tests
                 case MsgType.Error:
                     return new ErrorMsg { Code = U16(f, "code"), Fatal = U8(f, "fatal"), Seq = U32(f, "seq"), Text = S(f, "message") };
                 case MsgType.BridgeHello:
-                    return new BridgeHelloMsg { Version = U16(f, "version"), Client = S(f, "client"), StreamHz = U16(f, "stream_hz") };
+                    return new BridgeHelloMsg { Version = U16(f, "version"), Client = S(f, "client"), StreamHz = U16(f, "stream_hz"), Token = f.ContainsKey("token") ? S(f, "token") : null };
                 case MsgType.Trajectory:
                 {
                     List<object> pts = Get(f, "points") as List<object>;
@@ -156,7 +156,9 @@ namespace Iart.Client.Tests
                     string again = Hex.Of(Codec.Encode(m));
                     if (again != (string)c["hex"]) failures.Add(name + ": re-encoded differently:\n  got  " + again + "\n  want " + c["hex"]);
                     Dictionary<string, object> fields = (Dictionary<string, object>)c["fields"];
-                    if (fields.Count != fieldCount) failures.Add(name + ": " + fields.Count + " fields listed, expected " + fieldCount);
+                    // BRIDGE_HELLO's token is an optional field (protocol decision 18).
+                    int optional = type == MsgType.BridgeHello && fields.ContainsKey("token") ? 1 : 0;
+                    if (fields.Count != fieldCount + optional) failures.Add(name + ": " + fields.Count + " fields listed, expected " + fieldCount);
                     Message fromFields = FromFields(type, fields);
                     if (Dump.OfAnyNan(fromFields) != Dump.OfAnyNan(m))
                         failures.Add(name + ": fields differ:\n  decoded " + Dump.OfAnyNan(m) + "\n  fields  " + Dump.OfAnyNan(fromFields));

@@ -66,7 +66,7 @@ namespace Iart.Client.Tests
                 case MsgType.Decision: { DecisionMsg d = (DecisionMsg)m; return string.Format("DECISION|{0}|{1}|{2}|{3}", d.Seq, F32(d.PAssist), d.Assist, d.Source); }
                 case MsgType.ByeAck: { ByeAckMsg b = (ByeAckMsg)m; return string.Format("BYE_ACK|{0}|{1}", b.Samples, b.Recording); }
                 case MsgType.Error: { ErrorMsg e = (ErrorMsg)m; return string.Format("ERROR|{0}|{1}|{2}|{3}", e.Code, e.Fatal, e.Seq, e.Text); }
-                case MsgType.BridgeHello: { BridgeHelloMsg b = (BridgeHelloMsg)m; return string.Format("BRIDGE_HELLO|{0}|{1}|{2}", b.Version, b.Client, b.StreamHz); }
+                case MsgType.BridgeHello: { BridgeHelloMsg b = (BridgeHelloMsg)m; return string.Format("BRIDGE_HELLO|{0}|{1}|{2}|{3}", b.Version, b.Client, b.StreamHz, b.Token == null ? "<none>" : "=" + b.Token); }
                 case MsgType.Trajectory:
                 {
                     TrajectoryMsg t = (TrajectoryMsg)m;

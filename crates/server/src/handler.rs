@@ -8,10 +8,10 @@ use std::sync::Arc;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use futures::{SinkExt, StreamExt};
+use iart_core::auth::token_matches;
 use iart_protocol::{
     ByeAck, ErrorCode, ErrorMsg, Hello, IartCodec, Message, ProtocolError, State, Welcome, VERSION,
 };
-use sha2::{Digest, Sha256};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::broadcast;
@@ -107,19 +107,6 @@ struct Active {
     opened: Instant,
     /// STATEs answered with ERROR 8.
     model_failures: u64,
-}
-
-/// Compares two secrets in time independent of where they differ (and of their lengths): both are hashed
-/// and the digests compared without an early exit.
-fn token_matches(given: &str, expected: &str) -> bool {
-    let (a, b) = (
-        Sha256::digest(given.as_bytes()),
-        Sha256::digest(expected.as_bytes()),
-    );
-    a.iter()
-        .zip(b.iter())
-        .fold(0u8, |acc, (x, y)| acc | (x ^ y))
-        == 0
 }
 
 /// Sends fatal ERROR 7 to a connection beyond the session limit and closes it.
@@ -533,17 +520,4 @@ async fn close_recording(a: &mut Active, end: Ended) -> std::io::Result<()> {
         rejected = a.session.rejected(), model_failures = a.model_failures, ended = end.as_str(),
         secs = a.opened.elapsed().as_secs_f64(), ok = result.is_ok(), "session closed");
     result
-}
-
-#[cfg(test)]
-mod tests {
-    use super::token_matches;
-
-    #[test]
-    fn a_token_matches_only_the_same_secret() {
-        assert!(token_matches("s3cret", "s3cret"));
-        assert!(!token_matches("s3cre", "s3cret"));
-        assert!(!token_matches("", "s3cret"));
-        assert!(!token_matches("s3cret ", "s3cret"));
-    }
 }

@@ -67,7 +67,6 @@
 //! model per patient), `iart serve --models M`, then `iart harness load --sessions N --rate 30 --seconds 10
 //! --distinct-patients`.
 
-pub mod backoff;
 mod handler;
 pub mod models;
 pub mod session;
@@ -147,13 +146,13 @@ pub(crate) struct Shared {
     pub(crate) config: ServerConfig,
     /// Loaded models.
     pub(crate) models: ModelCache,
-    /// Failed HELLOs per address ([`backoff`]).
-    pub(crate) auth_backoff: std::sync::Mutex<backoff::AuthBackoff>,
+    /// Failed HELLOs per address ([`iart_core::auth`]).
+    pub(crate) auth_backoff: std::sync::Mutex<iart_core::auth::AuthBackoff>,
 }
 
 impl Shared {
     /// The failed-HELLO record (a poisoned lock still holds a usable record).
-    pub(crate) fn backoff(&self) -> std::sync::MutexGuard<'_, backoff::AuthBackoff> {
+    pub(crate) fn backoff(&self) -> std::sync::MutexGuard<'_, iart_core::auth::AuthBackoff> {
         self.auth_backoff.lock().unwrap_or_else(|p| p.into_inner())
     }
 }

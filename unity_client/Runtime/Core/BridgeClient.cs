@@ -35,6 +35,10 @@ namespace Iart.Client.Core
             this.streamHz = streamHz;
         }
 
+        /// <summary>The secret the bridge asks for (`iart-bridge --token-file` or IART_BRIDGE_TOKEN; needed when
+        /// it listens beyond the loopback); null or empty sends none. Set before Start/Connect.</summary>
+        public string Token { get; set; }
+
         public BridgeClient(string host, int port)
             : this(host, port, "iart-unity", 0, null)
         {
@@ -129,6 +133,7 @@ namespace Iart.Client.Core
             h.Version = Protocol.Version;
             h.Client = clientName;
             h.StreamHz = streamHz;
+            h.Token = string.IsNullOrEmpty(Token) ? null : Token;
             return h;
         }
 

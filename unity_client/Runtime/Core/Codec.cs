@@ -118,6 +118,7 @@ namespace Iart.Client.Core
                     w.U16(b.Version);
                     w.Str("client", b.Client);
                     w.U16(b.StreamHz);
+                    if (b.Token != null) w.Str("token", b.Token);
                     break;
                 }
                 case MsgType.Trajectory:
@@ -287,6 +288,8 @@ namespace Iart.Client.Core
                     b.Version = r.U16("version");
                     b.Client = r.Str("client");
                     b.StreamHz = r.U16("stream_hz");
+                    // Optional trailing field: present exactly when bytes remain (then one whole str).
+                    b.Token = r.AtEnd ? null : r.Str("token");
                     msg = b;
                     break;
                 }
@@ -486,6 +489,9 @@ namespace Iart.Client.Core
                 end = offset + count;
                 this.message = message;
             }
+
+            /// <summary>Whether every byte of the body has been read.</summary>
+            public bool AtEnd { get { return pos >= end; } }
 
             public void Need(string field, long need)
             {

@@ -152,9 +152,12 @@ namespace Iart.Client.Core
         public string Client = "";
         /// <summary>DEVICE_STATE rate; 0 means 30.</summary>
         public ushort StreamHz;
+        /// <summary>The bridge's shared secret, an optional trailing field (protocol decision 18): null = absent
+        /// (the layout older peers send), which a bridge without a token accepts.</summary>
+        public string Token;
 
         public override byte Type { get { return MsgType.BridgeHello; } }
-        public override string ToString() { return string.Format("BRIDGE_HELLO(v{0}, client={1}, hz={2})", Version, Client, StreamHz); }
+        public override string ToString() { return string.Format("BRIDGE_HELLO(v{0}, client={1}, hz={2}, token={3})", Version, Client, StreamHz, Token == null ? "none" : "(given)"); }
     }
 
     /// <summary>TRAJECTORY (0x22), client to bridge: the reference curve in the device frame (mm).</summary>
