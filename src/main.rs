@@ -27,7 +27,7 @@ enum Command {
     /// Evaluate a model on recordings (accuracy, TPR, TNR, baselines, timeline plot).
     Eval(iart::eval::cli::EvalArgs),
     /// Run an experiment of the paper on the simulator.
-    Experiment(iart::experiments::cli::ExperimentArgs),
+    Experiment(iart::cli::experiment::ExperimentArgs),
     /// Run the whole system on one machine: server, bridge (sim device), harness as the Unity task.
     Demo(iart::demo::DemoArgs),
     /// Retrain a patient's model on demonstrations plus β-weighted DAgger overrides.
@@ -55,7 +55,7 @@ fn main() -> anyhow::Result<()> {
         Command::Curves(a) => iart::sim_cli::cli::run_curves(a),
         Command::Simulate(a) => iart::sim_cli::cli::run_simulate(a),
         Command::Eval(a) => iart::eval::cli::run_eval(a),
-        Command::Experiment(a) => iart::experiments::cli::run_experiment(a),
+        Command::Experiment(a) => iart::cli::experiment::run_experiment(a),
         Command::Demo(a) => iart::demo::run_demo(a),
         Command::Retrain(a) => iart::dagger::cli::run_retrain(a),
         Command::Models(a) => iart::registry::cli::run_models(a),

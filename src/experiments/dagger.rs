@@ -50,7 +50,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use clap::Args;
 use iart_core::control::ForceLimits;
 use iart_core::sim::{therapist_by_name, OverrideKey, OverrideRule, Subject, World, WorldConfig};
 use serde::Serialize;
@@ -82,97 +81,107 @@ pub const PAPER: PaperDagger = PaperDagger {
     returning_assist_pct_after: 28.25,
 };
 
-/// Flags of `iart experiment dagger`.
-#[derive(Args, Debug, Clone)]
-pub struct DaggerArgs {
+/// The settings of `iart experiment dagger`, as plain values (its flags are
+/// [`crate::cli::experiment::DaggerArgs`]).
+#[derive(Debug, Clone)]
+pub struct DaggerOptions {
     /// Base seed of the simulations and the training.
-    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Print the figures as one JSON object.
-    #[arg(long)]
     pub json: bool,
     /// Output folder (data/, models/, plots, report.md, summary.json).
-    #[arg(long, default_value = "experiments/dagger")]
     pub out: PathBuf,
     /// Preset subject.
-    #[arg(long, default_value_t = 5)]
     pub subject: u32,
     /// Curve. The default is the straight `line` because its end is 130 mm from its start, so every
     /// return lasts about 3 s: the helix ends 30 mm above its start, a return there lasts under a second
     /// and a 60 s session has two, too few to measure the share of returning time assisted.
-    #[arg(long, default_value = "line")]
     pub curve: String,
     /// Demonstration length (s).
-    #[arg(long, default_value_t = 120.0)]
     pub demo_seconds: f64,
     /// DAgger (override) session length (s).
-    #[arg(long, default_value_t = 60.0)]
     pub dagger_seconds: f64,
     /// Test session length (s): long enough for some 40 assistance episodes per policy.
-    #[arg(long, default_value_t = 180.0)]
     pub test_seconds: f64,
     /// Training preset of v1 and of each retrain (as `iart train --preset`): `generalise` (the
     /// default) or `paper`.
-    #[arg(long, value_enum, default_value = "generalise")]
     pub preset: train::Preset,
     /// Epochs of the initial training (default: the preset's; the paper preset here: 60).
-    #[arg(long)]
     pub epochs: Option<usize>,
     /// Epochs of the retraining (default: `iart retrain`'s default for the mode).
-    #[arg(long)]
     pub retrain_epochs: Option<usize>,
     /// Fine-tune the current model at each retrain (`iart retrain --warm-start`) instead of training
     /// the preset's model from scratch on the demonstration plus every override so far.
-    #[arg(long)]
     pub warm_start: bool,
     /// DAgger iterations (session with the current model, then retrain), as in Ross et al.'s DAgger:
     /// one round corrects what the model did in the first session, the next what the corrected model
     /// then does. Three: after two, a model that stopped assisting returns could also have stopped
     /// assisting large errors (seed 9: 21 of 1,198 tracking rows above the patient's 12 mm assisted),
     /// and only a third session shows it that.
-    #[arg(long, default_value_t = 3)]
     pub iterations: usize,
     /// β.
-    #[arg(long, default_value_t = dagger::DEFAULT_BETA)]
     pub beta: f32,
     /// The patient's override rule: asks for assistance the model is not giving above this error (mm).
-    #[arg(long, default_value_t = OverrideRule::default().on_mm)]
     pub override_on_mm: f64,
     /// The patient's override rule: refuses assistance the model is giving below this error (mm).
-    #[arg(long, default_value_t = OverrideRule::default().off_mm)]
     pub override_off_mm: f64,
     /// The patient's reaction time before pressing the override key (s).
-    #[arg(long, default_value_t = OverrideRule::default().delay_s)]
     pub override_delay_s: f64,
     /// The patient lets go of the off key as soon as the model stops by itself during a return,
     /// instead of holding it until tracking resumes.
-    #[arg(long)]
     pub no_override_hold: bool,
     /// The patient does not learn to hold the off key from the start of a return: every return waits
     /// for the model to assist and for the reaction delay.
-    #[arg(long)]
     pub no_override_anticipate: bool,
     /// The patient forgets between dagger sessions that the model assisted returns: each session's
     /// key starts waiting for the model again instead of holding "off" from the start of every return.
-    #[arg(long)]
     pub no_override_remember: bool,
     /// Train without the rotation augmentation (`iart train --augment-rotation`), which is on by
     /// default as in the imitation experiment.
-    #[arg(long)]
     pub no_augment_rotation: bool,
     /// Apply the ideal ER force in the simulator (on and off at once, unbounded) instead of the haptic
     /// bridge's shaping (100 ms gain ramp, 0.88 N clamp, 20 N/s rate limit).
-    #[arg(long)]
     pub ideal_force: bool,
     /// LSTM units, per committee member (default: the preset's).
-    #[arg(long)]
     pub hidden: Option<usize>,
     /// Worker threads (default: all cores).
-    #[arg(long)]
     pub threads: Option<usize>,
     /// Skip the PNG plots.
-    #[arg(long)]
     pub no_plots: bool,
+}
+
+/// The flags' defaults.
+impl Default for DaggerOptions {
+    fn default() -> Self {
+        let rule = OverrideRule::default();
+        DaggerOptions {
+            seed: 1,
+            json: false,
+            out: PathBuf::from("experiments/dagger"),
+            subject: 5,
+            curve: "line".into(),
+            demo_seconds: 120.0,
+            dagger_seconds: 60.0,
+            test_seconds: 180.0,
+            preset: train::Preset::Generalise,
+            epochs: None,
+            retrain_epochs: None,
+            warm_start: false,
+            iterations: 3,
+            beta: dagger::DEFAULT_BETA,
+            override_on_mm: rule.on_mm,
+            override_off_mm: rule.off_mm,
+            override_delay_s: rule.delay_s,
+            no_override_hold: false,
+            no_override_anticipate: false,
+            no_override_remember: false,
+            no_augment_rotation: false,
+            ideal_force: false,
+            hidden: None,
+            threads: None,
+            no_plots: false,
+        }
+    }
 }
 
 /// One policy on the test session.
@@ -343,7 +352,7 @@ fn world(
 }
 
 /// Runs the experiment under `a.out`.
-pub fn run(a: &DaggerArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerReport> {
+pub fn run(a: &DaggerOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<DaggerReport> {
     if a.out.is_file() {
         anyhow::bail!("--out {} is a file; give a folder", a.out.display());
     }
@@ -687,6 +696,6 @@ fn write_outputs(out: &Path, r: &DaggerReport, plots: &[&str]) -> anyhow::Result
 }
 
 /// `iart experiment dagger`.
-pub fn run_cli(a: DaggerArgs) -> anyhow::Result<()> {
+pub fn run_cli(a: DaggerOptions) -> anyhow::Result<()> {
     super::run_cli(a.json, &a.out, |log| run(&a, log), table)
 }

@@ -518,59 +518,55 @@ fn markdown(r: &GeneraliseReport) -> String {
     s
 }
 
-/// Flags of `iart experiment generalise`.
-#[derive(clap::Args, Debug, Clone)]
-pub struct GeneraliseArgs {
-    /// Seeds, comma-separated (one case per seed and therapist family).
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5")]
+/// The settings of `iart experiment generalise`, as plain values (its flags are
+/// [`crate::cli::experiment::GeneraliseArgs`]).
+#[derive(Debug, Clone)]
+pub struct GeneraliseOptions {
+    /// Seeds (one case per seed and therapist family).
     pub seeds: Vec<u64>,
-    /// Therapist families, comma-separated (default: all).
-    #[arg(long, value_delimiter = ',', value_parser = parse_family)]
+    /// Therapist families (empty: all).
     pub families: Vec<TherapistFamily>,
     /// Length of each demonstration and test recording (s).
-    #[arg(long, default_value_t = 120.0)]
     pub seconds: f64,
     /// Training preset (as `iart train --preset`).
-    #[arg(long, value_enum, default_value = "generalise")]
     pub preset: train::Preset,
     /// Epochs (default: the preset's).
-    #[arg(long)]
     pub epochs: Option<usize>,
     /// Samples per window, of the model and of the window baseline (default: the preset's).
-    #[arg(long)]
     pub window: Option<usize>,
     /// Also train the paper's preset on every case, for comparison (slow).
-    #[arg(long)]
     pub compare_paper: bool,
     /// Worker threads for training (default: all cores).
-    #[arg(long)]
     pub threads: Option<usize>,
     /// Print the figures as JSON instead of a table.
-    #[arg(long)]
     pub json: bool,
     /// Output folder.
-    #[arg(long, default_value = "experiments/generalise")]
     pub out: PathBuf,
     /// Skip the PNG.
-    #[arg(long)]
     pub no_plots: bool,
 }
 
-fn parse_family(s: &str) -> Result<TherapistFamily, String> {
-    TherapistFamily::from_name(s).ok_or_else(|| {
-        format!(
-            "unknown therapist family `{s}`; the families are {}",
-            TherapistFamily::ALL
-                .iter()
-                .map(|f| f.name())
-                .collect::<Vec<_>>()
-                .join(", ")
-        )
-    })
+/// The flags' defaults.
+impl Default for GeneraliseOptions {
+    fn default() -> Self {
+        GeneraliseOptions {
+            seeds: (1..=5).collect(),
+            families: Vec::new(),
+            seconds: 120.0,
+            preset: train::Preset::Generalise,
+            epochs: None,
+            window: None,
+            compare_paper: false,
+            threads: None,
+            json: false,
+            out: PathBuf::from("experiments/generalise"),
+            no_plots: false,
+        }
+    }
 }
 
 /// `iart experiment generalise`.
-pub fn run_cli(a: GeneraliseArgs) -> anyhow::Result<()> {
+pub fn run_cli(a: GeneraliseOptions) -> anyhow::Result<()> {
     if a.out.is_file() {
         anyhow::bail!("--out {} is a file; give a folder", a.out.display());
     }

@@ -20,8 +20,6 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use serde::Serialize;
 
-use clap::Args;
-
 use crate::eval::metrics::{fmt_pct, Confusion, Metrics, Spread};
 use crate::eval::plot::{write_timeline_png, Timeline};
 use crate::eval::{evaluate, Baselines, EvalSet};
@@ -576,54 +574,62 @@ fn markdown(r: &ImitationReport, cfg: &ImitationConfig) -> String {
     s
 }
 
-/// Flags of `iart experiment imitation`.
-#[derive(Args, Debug, Clone)]
-pub struct ImitationArgs {
+/// The settings of `iart experiment imitation`, as plain values (its flags are
+/// [`crate::cli::experiment::ImitationArgs`]).
+#[derive(Debug, Clone)]
+pub struct ImitationOptions {
     /// Base seed of the simulations and the training.
-    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Print the figures as JSON instead of a table.
-    #[arg(long)]
     pub json: bool,
     /// Output folder (recordings, models, plots, report.md, summary.json).
-    #[arg(long, default_value = "experiments/imitation")]
     pub out: PathBuf,
     /// Training preset (as `iart train --preset`): `generalise` (the default) or `paper`.
-    #[arg(long, value_enum, default_value = "generalise")]
     pub preset: iart_train::Preset,
     /// Training epochs (default: the preset's; the paper: 400).
-    #[arg(long)]
     pub epochs: Option<usize>,
     /// Length of each demonstration and test recording (s).
-    #[arg(long, default_value_t = 120.0)]
     pub seconds: f64,
-    /// Preset subjects to run, comma-separated (the paper: all nine).
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6,7,8,9",
-          value_parser = clap::value_parser!(u32).range(1..=9))]
+    /// Preset subjects to run (the paper: all nine).
     pub subjects: Vec<u32>,
     /// LSTM units (default: the preset's; the paper: 100).
-    #[arg(long)]
     pub hidden: Option<usize>,
     /// Simulated therapist.
-    #[arg(long, default_value = "history")]
     pub therapist: String,
     /// The therapist also assists while the patient returns to the start.
-    #[arg(long)]
     pub assist_returning: bool,
     /// Worker threads for training (default: all cores).
-    #[arg(long)]
     pub threads: Option<usize>,
     /// Skip the PNG plots.
-    #[arg(long)]
     pub no_plots: bool,
     /// Train without the rotation augmentation (`iart train --augment-rotation`), which is on by default
     /// here as it is for the shipped default model: the paper's plain setting.
-    #[arg(long)]
     pub no_augment_rotation: bool,
 }
 
+/// The flags' defaults.
+impl Default for ImitationOptions {
+    fn default() -> Self {
+        ImitationOptions {
+            seed: 1,
+            json: false,
+            out: PathBuf::from("experiments/imitation"),
+            preset: iart_train::Preset::Generalise,
+            epochs: None,
+            seconds: 120.0,
+            subjects: (1..=9).collect(),
+            hidden: None,
+            therapist: "history".into(),
+            assist_returning: false,
+            threads: None,
+            no_plots: false,
+            no_augment_rotation: false,
+        }
+    }
+}
+
 /// `iart experiment imitation`.
-pub fn run_cli(a: ImitationArgs) -> anyhow::Result<()> {
+pub fn run_cli(a: ImitationOptions) -> anyhow::Result<()> {
     if a.out.is_file() {
         bail!("--out {} is a file; give a folder", a.out.display());
     }

@@ -6,12 +6,11 @@
 //!
 //! # Layout
 //! - [`boxplot`]: the box-plot PNG.
-//! - [`cli`]: `iart experiment` and its subcommands.
-//! - [`imitation`], [`dagger`], [`special`], [`realtime`]: the experiments.
+//! - [`imitation`], [`dagger`], [`special`], [`realtime`]: the experiments, each run from its plain
+//!   `…Options` (the flags of `iart experiment` are in [`crate::cli::experiment`]).
 //! - [`generalise`]: one demonstration carried to a new curve in a domain-randomised world.
 
 pub mod boxplot;
-pub mod cli;
 pub mod dagger;
 pub mod generalise;
 pub mod imitation;

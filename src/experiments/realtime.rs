@@ -26,7 +26,6 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use clap::Args;
 use iart_bridge::RunnerConfig;
 use serde::Serialize;
 use serde_json::json;
@@ -41,47 +40,55 @@ use crate::demo::{
 use crate::report::{build, read_sessions, write_timeline, Report, PAPER};
 use crate::sim_cli::cli::CurveArgs;
 
-/// Flags of `iart experiment realtime`.
-#[derive(Args, Debug, Clone)]
-pub struct RealtimeArgs {
+/// The settings of `iart experiment realtime`, as plain values (its flags are
+/// [`crate::cli::experiment::RealtimeArgs`]).
+#[derive(Debug, Clone)]
+pub struct RealtimeOptions {
     /// Base seed of the simulated patients.
-    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Print the figures as one JSON object.
-    #[arg(long)]
     pub json: bool,
     /// Output folder (data/ with the server's recordings, plots, report.md, summary.json).
-    #[arg(long, default_value = "experiments/realtime")]
     pub out: PathBuf,
-    /// The model that assists [default: models/default.onnx].
-    #[arg(long, value_name = "PATH")]
+    /// The model that assists (`None`: models/default.onnx, or the default built into the binary).
     pub model: Option<PathBuf>,
-    /// Preset subjects, comma-separated, run at the same time (the paper: seven).
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6,7",
-          value_parser = clap::value_parser!(u32).range(1..=9))]
+    /// Preset subjects, run at the same time (the paper: seven).
     pub subjects: Vec<u32>,
     /// Length of each session from its first STATE (s, real time).
-    #[arg(long, default_value_t = 60.0)]
     pub seconds: f64,
     /// The reference curve (default: helix).
-    #[command(flatten)]
     pub curve: CurveArgs,
     /// Simulated therapist giving the shadow label.
-    #[arg(long, default_value = "history")]
     pub therapist: String,
     /// The simulated therapist also assists while returning to the start.
-    #[arg(long)]
     pub assist_returning: bool,
     /// The task's arrival radius at the curve's end and start (mm).
-    #[arg(long, default_value_t = DEFAULT_REACH_MM)]
     pub reach_mm: f64,
     /// Pace the bridges' servos as `iart demo` does (sleep, then spin to each deadline, at real-time
     /// priority when permitted): tighter servo timing for about 0.2 of a core per subject.
-    #[arg(long)]
     pub spin_servo: bool,
     /// Skip the PNG plots.
-    #[arg(long)]
     pub no_plots: bool,
+}
+
+/// The flags' defaults.
+impl Default for RealtimeOptions {
+    fn default() -> Self {
+        RealtimeOptions {
+            seed: 1,
+            json: false,
+            out: PathBuf::from("experiments/realtime"),
+            model: None,
+            subjects: (1..=7).collect(),
+            seconds: 60.0,
+            curve: CurveArgs::default(),
+            therapist: "history".into(),
+            assist_returning: false,
+            reach_mm: DEFAULT_REACH_MM,
+            spin_servo: false,
+            no_plots: false,
+        }
+    }
 }
 
 /// What one subject's run adds to the scored session.
@@ -186,7 +193,7 @@ fn seed_of(seed: u64, subject: u32) -> u64 {
 }
 
 /// Checks the flags as `iart demo` checks its own, one subject at a time (patient `sim-s<i>`).
-fn options(a: &RealtimeArgs) -> anyhow::Result<Vec<DemoOptions>> {
+fn options(a: &RealtimeOptions) -> anyhow::Result<Vec<DemoOptions>> {
     if a.subjects.is_empty() {
         bail!("--subjects: give at least one preset subject");
     }
@@ -220,7 +227,7 @@ fn options(a: &RealtimeArgs) -> anyhow::Result<Vec<DemoOptions>> {
 }
 
 /// Runs the experiment under `a.out`.
-pub fn run(a: &RealtimeArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<RealtimeReport> {
+pub fn run(a: &RealtimeOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<RealtimeReport> {
     let opts = options(a)?;
     let first = &opts[0];
     let model = match &first.server {
@@ -360,7 +367,7 @@ pub fn table(r: &RealtimeReport) -> String {
     s
 }
 
-fn markdown(a: &RealtimeArgs, r: &RealtimeReport, plots: &[(String, String)]) -> String {
+fn markdown(a: &RealtimeOptions, r: &RealtimeReport, plots: &[(String, String)]) -> String {
     let mut md = String::from("# Realtime evaluation (simulated subjects, real processes)\n\n");
     md += &format!(
         "{} simulated subjects at the same time, each through the real assist server, a haptic bridge on \
@@ -381,6 +388,6 @@ fn markdown(a: &RealtimeArgs, r: &RealtimeReport, plots: &[(String, String)]) ->
 }
 
 /// `iart experiment realtime`.
-pub fn run_cli(a: RealtimeArgs) -> anyhow::Result<()> {
+pub fn run_cli(a: RealtimeOptions) -> anyhow::Result<()> {
     cli(a.json, &a.out, |log| run(&a, log), table)
 }

@@ -25,7 +25,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use clap::Args;
 use iart_core::sim::{therapist_by_name, Subject, World, WorldConfig};
 use serde::Serialize;
 use serde_json::json;
@@ -51,42 +50,51 @@ pub const PAPER_FINDING: &str =
 const ON_STOP: &str = "on-stop";
 const GENERIC: &str = "history";
 
-/// Flags of `iart experiment special`.
-#[derive(Args, Debug, Clone)]
-pub struct SpecialArgs {
+/// The settings of `iart experiment special`, as plain values (its flags are
+/// [`crate::cli::experiment::SpecialArgs`]).
+#[derive(Debug, Clone)]
+pub struct SpecialOptions {
     /// Base seed of the simulations and the training.
-    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Print the figures as one JSON object.
-    #[arg(long)]
     pub json: bool,
     /// Output folder (recordings, model, plots, report.md, summary.json).
-    #[arg(long, default_value = "experiments/special")]
     pub out: PathBuf,
     /// Preset subject.
-    #[arg(long, default_value_t = 7)]
     pub subject: u32,
     /// Curve.
-    #[arg(long, default_value = "helix")]
     pub curve: String,
     /// Demonstration length (s).
-    #[arg(long, default_value_t = 300.0)]
     pub demo_seconds: f64,
     /// Test session length (s).
-    #[arg(long, default_value_t = 300.0)]
     pub test_seconds: f64,
     /// Training epochs.
-    #[arg(long, default_value_t = 60)]
     pub epochs: usize,
     /// LSTM units.
-    #[arg(long, default_value_t = 100)]
     pub hidden: usize,
     /// Worker threads (default: all cores).
-    #[arg(long)]
     pub threads: Option<usize>,
     /// Skip the PNG plots.
-    #[arg(long)]
     pub no_plots: bool,
+}
+
+/// The flags' defaults.
+impl Default for SpecialOptions {
+    fn default() -> Self {
+        SpecialOptions {
+            seed: 1,
+            json: false,
+            out: PathBuf::from("experiments/special"),
+            subject: 7,
+            curve: "helix".into(),
+            demo_seconds: 300.0,
+            test_seconds: 300.0,
+            epochs: 60,
+            hidden: 100,
+            threads: None,
+            no_plots: false,
+        }
+    }
 }
 
 /// One policy on the test session.
@@ -186,7 +194,7 @@ fn assist_of(rows: &[Row]) -> Vec<bool> {
 }
 
 /// Runs the experiment under `a.out`.
-pub fn run(a: &SpecialArgs, log: &mut dyn FnMut(&str)) -> anyhow::Result<SpecialReport> {
+pub fn run(a: &SpecialOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<SpecialReport> {
     if a.out.is_file() {
         anyhow::bail!("--out {} is a file; give a folder", a.out.display());
     }
@@ -480,6 +488,6 @@ fn markdown(r: &SpecialReport, plots: &[&str]) -> String {
 }
 
 /// `iart experiment special`.
-pub fn run_cli(a: SpecialArgs) -> anyhow::Result<()> {
+pub fn run_cli(a: SpecialOptions) -> anyhow::Result<()> {
     super::run_cli(a.json, &a.out, |log| run(&a, log), table)
 }

@@ -11,7 +11,7 @@ use super::{load_curve, simulate_to_file, CurveSpec, SimSpec};
 
 /// Flags shared by every command that takes a reference curve: `--curve NAME [--param k=v,...]` or
 /// `--curve-file path.csv`.
-#[derive(Args, Debug, Clone)]
+#[derive(Args, Debug, Clone, Default)]
 pub struct CurveArgs {
     /// Library curve (`iart curves list`).
     #[arg(long, conflicts_with = "curve_file")]

@@ -1,12 +1,12 @@
 //! `iart experiment dagger` end to end on a short run: the JSON keys the issue names, the registry it
 //! leaves (v1 trained, v2 and v3 retrained from scratch as committees, v3 current), the recordings, the report and the box plot.
 
-use iart::experiments::dagger::{run, DaggerArgs};
+use iart::experiments::dagger::{run, DaggerOptions};
 
 #[test]
 fn dagger_experiment_writes_its_figures_registry_and_report() {
     let dir = tempfile::tempdir().unwrap();
-    let a = DaggerArgs {
+    let a = DaggerOptions {
         seed: 2,
         json: true,
         out: dir.path().join("x"),
