@@ -1,6 +1,7 @@
 //! `iart train`: reads recordings, trains, and writes `model.onnx` plus `model.loss.png` — both through a
-//! temporary file in the output directory renamed only when everything succeeded, so bad input or a failed
-//! run leaves nothing behind. Adds the command line, the creation time and the training time to the
+//! temporary file in the output directory, fsynced and renamed only when everything succeeded and the
+//! directory fsynced after ([`iart_data::layout::persist`]), so bad input or a failed run leaves nothing
+//! behind and a reported success is on the disk. Adds the command line, the creation time and the training time to the
 //! model's provenance. `--bench-epochs N` instead times N epochs on synthetic data (3,600 windows by
 //! default) and prints seconds per epoch; `scripts/compare_train.sh` runs it next to PyTorch.
 
@@ -16,6 +17,7 @@ use serde_json::json;
 use crate::eval::{metrics::fmt_pct, Baselines, Metrics};
 use crate::plot;
 use iart_data::dataset as data;
+use iart_data::layout;
 use iart_train::{
     train_with_progress, CrossValidation, Dataset, EpochStats, Inputs, Preset, TrainConfig,
 };
@@ -242,8 +244,10 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     iart_model::write_onnx(&tmp_model, &outcome.weights, &outcome.meta)
         .with_context(|| format!("writing {}", out.display()))?;
     plot::write_loss_png(&tmp_png, &outcome.losses, &outcome.val_losses)?;
-    std::fs::rename(&tmp_png, &png).with_context(|| format!("writing {}", png.display()))?;
-    std::fs::rename(&tmp_model, &out).with_context(|| format!("writing {}", out.display()))?;
+    // Durable through layout's one write: each temporary fsynced before its rename, then the directory
+    // (the PNG sits beside the model, so the model's `persist` syncs both renames).
+    layout::rename_synced(&tmp_png, &png).with_context(|| format!("writing {}", png.display()))?;
+    layout::persist(&tmp_model, &out).with_context(|| format!("writing {}", out.display()))?;
     drop(cleanup);
     match &estimate {
         // --quiet keeps the warnings: they are what a therapist must not miss.

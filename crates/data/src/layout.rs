@@ -1,6 +1,7 @@
 //! The on-disk layout that every tool shares, in one place: patient ids (which name `data/<patient>/` and
 //! `models/<patient>/`), a patient's `current` file, the shipped default model (also built into the binary),
-//! how a model name resolves to a file safely inside the models directory, and the one durable atomic write.
+//! how a model name resolves to a file safely inside the models directory, and the one durable atomic write
+//! (with its last step, [`persist`], for a temporary file a caller has written itself).
 //!
 //! # Resolution rules
 //! - Empty `model`: `models/<patient>/current` (a text file whose first line names a model file in that
@@ -15,7 +16,6 @@
 //!   models directory always wins.
 //! - Every failure is a message for ERROR 3; nothing is ever invented in place of a missing model.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Longest patient id accepted.
@@ -220,25 +220,42 @@ pub fn sync_dir(dir: &Path) -> std::io::Result<()> {
     std::fs::File::open(dir)?.sync_all()
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename, fsync dir.
-pub fn atomic_write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path
-        .parent()
+/// The directory a file is in: `path`'s parent, or `.` for a bare file name.
+pub fn parent_dir(path: &Path) -> &Path {
+    path.parent()
         .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+        .unwrap_or(Path::new("."))
+}
+
+/// Puts the already-written temporary file `tmp` in place as `path` (same directory): fsyncs it, then
+/// renames it over `path`. The rename is durable once the directory is synced ([`sync_dir`]), which
+/// [`persist`] does; a caller putting several files into one directory renames each with this and syncs
+/// the directory once.
+pub fn rename_synced(tmp: &Path, path: &Path) -> std::io::Result<()> {
+    // Opened for writing: fsync of a read-only handle is not allowed everywhere.
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(tmp)?
+        .sync_all()?;
+    std::fs::rename(tmp, path)
+}
+
+/// Durably puts the already-written temporary file `tmp` in place as `path` (same directory): fsync,
+/// rename, fsync of the directory.
+pub fn persist(tmp: &Path, path: &Path) -> std::io::Result<()> {
+    rename_synced(tmp, path)?;
+    sync_dir(parent_dir(path))
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same directory, then [`persist`] (fsync,
+/// rename, fsync dir).
+pub fn atomic_write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        drop(f);
-        std::fs::rename(&tmp, path)?;
-        sync_dir(dir)
-    })();
+    let tmp = parent_dir(path).join(format!(".{name}.tmp.{}", std::process::id()));
+    let result = std::fs::write(&tmp, bytes).and_then(|()| persist(&tmp, path));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -283,6 +300,26 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names.len(), 1, "{names:?}");
+    }
+
+    #[test]
+    fn persisting_a_written_temporary_replaces_the_file_and_a_missing_one_leaves_it_alone() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("m.onnx");
+        let tmp = d.path().join(".m.tmp.onnx");
+        std::fs::write(&p, b"old").unwrap();
+        std::fs::write(&tmp, b"new").unwrap();
+        persist(&tmp, &p).unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"new");
+        assert!(!tmp.exists(), "the temporary became the file");
+        assert!(persist(&tmp, &p).is_err(), "no temporary to put in place");
+        assert_eq!(std::fs::read(&p).unwrap(), b"new");
+    }
+
+    #[test]
+    fn a_bare_file_name_is_in_the_working_directory() {
+        assert_eq!(parent_dir(Path::new("m.onnx")), Path::new("."));
+        assert_eq!(parent_dir(Path::new("models/m.onnx")), Path::new("models"));
     }
 
     #[test]
