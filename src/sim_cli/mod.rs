@@ -233,13 +233,15 @@ fn sanitize(s: &str) -> String {
         .collect()
 }
 
-/// Writes `rows` to `out` and the sidecar next to it (`out` with `.json`).
+/// Writes `rows` to `out` (fsynced) and the sidecar next to it (`out` with `.json`) through the durable
+/// atomic write, whose fsync of the directory also makes the recording's new name durable.
 pub fn write_recording(out: &Path, rows: &[Row], sidecar: &Sidecar) -> anyhow::Result<()> {
     recording::write_file(out, rows)?;
     let side = recording::sidecar_path(out);
     let mut text = serde_json::to_string_pretty(sidecar).context("serialising the sidecar")?;
     text.push('\n');
-    std::fs::write(&side, text).with_context(|| format!("writing {}", side.display()))?;
+    iart_data::layout::atomic_write(&side, text.as_bytes())
+        .with_context(|| format!("writing {}", side.display()))?;
     Ok(())
 }
 
