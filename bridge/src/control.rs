@@ -10,7 +10,7 @@
 use iart_core::control::{er_force, target_point, ForceLimits, ForceShaper, Phase};
 use iart_core::curves::{Curve, CurveError};
 use iart_core::features::{local_state, Tracker, TrackerConfig};
-use iart_core::vec3::{is_finite, norm, sub, V3};
+use iart_core::V3;
 
 /// Default stiffness Kp (N/mm), from `iart_core::control`.
 pub const DEFAULT_KP_N_PER_MM: f64 = iart_core::control::DEFAULT_KP_N_PER_MM;
@@ -219,7 +219,7 @@ impl Reference {
             return Err(ReferenceError::Radius(radius));
         }
         // Validate (finite points, non-zero length) and measure with a coarse first pass.
-        let polyline: f64 = points.windows(2).map(|w| norm(sub(w[1], w[0]))).sum();
+        let polyline: f64 = points.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
         let spacing = if polyline.is_finite() {
             TRAJECTORY_SPACING_MM.max(polyline / (MAX_REFERENCE_POINTS - 1) as f64)
         } else {
@@ -239,7 +239,7 @@ impl Reference {
 
     /// From the f32 points of a TRAJECTORY frame.
     pub fn from_f32(points: &[[f32; 3]], radius: f32) -> Result<Reference, ReferenceError> {
-        let pts: Vec<V3> = points.iter().map(|p| p.map(f64::from)).collect();
+        let pts: Vec<V3> = points.iter().map(|p| V3::from(p.map(f64::from))).collect();
         Reference::new(&pts, f64::from(radius))
     }
 
@@ -352,7 +352,7 @@ impl Servo {
     /// at most `dt / ramp_s`, and once assistance is off (command off, stale, latched by the watchdog or by
     /// a force error, no reference or a non-finite measurement) the force reaches exactly zero within
     /// `ramp_s + clamp_n / rate_limit`.
-    pub fn step(&mut self, meas: &Measurement, cmd: &Command, dt: f64) -> [f64; 3] {
+    pub fn step(&mut self, meas: &Measurement, cmd: &Command, dt: f64) -> V3 {
         let dt = if dt.is_finite() && dt > 0.0 {
             dt.min(self.cfg.max_dt_s)
         } else {
@@ -370,8 +370,9 @@ impl Servo {
             self.force_latched = false;
         }
 
-        let finite = is_finite(meas.pos) && is_finite(meas.vel);
-        let mut raw = [0.0; 3];
+        let finite =
+            meas.pos.iter().all(|c| c.is_finite()) && meas.vel.iter().all(|c| c.is_finite());
+        let mut raw = V3::zeros();
         self.features = NO_FEATURES;
         if let (Some(r), true) = (self.reference.as_deref_mut(), finite) {
             let closest = r.tracker.locate(meas.pos);
@@ -419,7 +420,7 @@ mod tests {
     use super::*;
 
     fn line_ref() -> Box<Reference> {
-        Box::new(Reference::new(&[[-50.0, 0.0, 0.0], [50.0, 0.0, 0.0]], 0.0).unwrap())
+        Box::new(Reference::new(&[V3::new(-50.0, 0.0, 0.0), V3::new(50.0, 0.0, 0.0)], 0.0).unwrap())
     }
 
     fn on(seq: u32) -> Command {
@@ -433,8 +434,8 @@ mod tests {
 
     fn at(y: f64) -> Measurement {
         Measurement {
-            pos: [0.0, y, 0.0],
-            vel: [0.0; 3],
+            pos: V3::new(0.0, y, 0.0),
+            vel: V3::zeros(),
         }
     }
 
@@ -442,7 +443,7 @@ mod tests {
     fn no_reference_means_no_force_and_nan_features() {
         let mut s = Servo::new(ServoConfig::default()).unwrap();
         for _ in 0..200 {
-            assert_eq!(s.step(&at(10.0), &on(1), 0.001), [0.0; 3]);
+            assert_eq!(s.step(&at(10.0), &on(1), 0.001), V3::zeros());
         }
         assert!(s.features().iter().all(|f| f.is_nan()));
         assert!(!s.assist_active());
@@ -483,7 +484,7 @@ mod tests {
         let mut s = Servo::new(cfg).unwrap();
         s.set_reference(Some(line_ref()));
         let f = s.step(&at(100.0), &on(1), 0.001);
-        assert!((norm(f) - TOUCH_PEAK_FORCE_N).abs() < 1e-12, "{f:?}");
+        assert!((f.norm() - TOUCH_PEAK_FORCE_N).abs() < 1e-12, "{f:?}");
         let mut s = Servo::new(ServoConfig {
             ramp_s: 0.0,
             rate_limit_n_per_s: 1e6,
@@ -492,7 +493,7 @@ mod tests {
         .unwrap();
         s.set_reference(Some(line_ref()));
         let f = s.step(&at(100.0), &on(1), 0.001);
-        assert!((norm(f) - DEFAULT_MAX_FORCE_N).abs() < 1e-12, "{f:?}");
+        assert!((f.norm() - DEFAULT_MAX_FORCE_N).abs() < 1e-12, "{f:?}");
     }
 
     #[test]
@@ -502,7 +503,7 @@ mod tests {
         for _ in 0..300 {
             s.step(&at(5.0), &on(1), 0.001);
         }
-        assert!(norm(s.force()) > 0.4);
+        assert!(s.force().norm() > 0.4);
         let stale = Command {
             stale: true,
             ..on(1)
@@ -514,7 +515,7 @@ mod tests {
             s.step(&at(5.0), &on(1), 0.001);
         }
         assert!(s.latched());
-        assert_eq!(s.force(), [0.0; 3]);
+        assert_eq!(s.force(), V3::zeros());
         assert!(!s.assist_active());
         // A new ASSIST releases the latch.
         s.step(&at(5.0), &on(2), 0.001);
@@ -529,13 +530,13 @@ mod tests {
         for _ in 0..300 {
             s.step(&at(5.0), &on(1), 0.001);
         }
-        assert!(norm(s.force()) > 0.4);
+        assert!(s.force().norm() > 0.4);
         s.force_error();
         assert!(s.force_latched());
         // New ASSISTs that stay on (the client streams one per decision) do not release it.
-        let mut prev = norm(s.force());
+        let mut prev = s.force().norm();
         for k in 0..300 {
-            let f = norm(s.step(&at(5.0), &on(2 + k), 0.001));
+            let f = s.step(&at(5.0), &on(2 + k), 0.001).norm();
             assert!(
                 f <= prev + 1e-12,
                 "the force grew while latched: {prev} -> {f}"
@@ -543,7 +544,7 @@ mod tests {
             prev = f;
         }
         assert!(s.force_latched() && !s.assist_active());
-        assert_eq!(s.force(), [0.0; 3]);
+        assert_eq!(s.force(), V3::zeros());
         // Off, then on: released, and the force comes back as a fresh ramp from zero.
         let off = Command {
             on: false,
@@ -553,11 +554,11 @@ mod tests {
         assert!(!s.force_latched());
         let f = s.step(&at(5.0), &on(401), 0.001);
         assert!(s.assist_active());
-        assert!(norm(f) < 0.05, "no jump back to full force: {f:?}");
+        assert!(f.norm() < 0.05, "no jump back to full force: {f:?}");
         for _ in 0..300 {
             s.step(&at(5.0), &on(401), 0.001);
         }
-        assert!(norm(s.force()) > 0.4);
+        assert!(s.force().norm() > 0.4);
     }
 
     #[test]
@@ -588,9 +589,9 @@ mod tests {
         })
         .unwrap();
         s.set_reference(Some(Box::new(
-            Reference::new(&[[-50.0, 0.0, 0.0], [50.0, 0.0, 0.0]], 3.0).unwrap(),
+            Reference::new(&[V3::new(-50.0, 0.0, 0.0), V3::new(50.0, 0.0, 0.0)], 3.0).unwrap(),
         )));
-        assert_eq!(s.step(&at(2.0), &on(1), 0.001), [0.0; 3]);
+        assert_eq!(s.step(&at(2.0), &on(1), 0.001), V3::zeros());
         let f = s.step(&at(5.0), &on(1), 0.001);
         assert!((f[1] + 0.2).abs() < 1e-9, "{f:?}");
     }
@@ -605,7 +606,7 @@ mod tests {
         for _ in 0..300 {
             s.step(&at(f64::NAN), &on(1), 0.001);
         }
-        assert_eq!(s.force(), [0.0; 3]);
+        assert_eq!(s.force(), V3::zeros());
         assert!(s.features().iter().all(|f| f.is_nan()));
     }
 
@@ -629,20 +630,20 @@ mod tests {
     #[test]
     fn reference_rejects_bad_radius_and_degenerate_points() {
         assert!(matches!(
-            Reference::new(&[[0.0; 3], [1.0, 0.0, 0.0]], -1.0),
+            Reference::new(&[V3::zeros(), V3::new(1.0, 0.0, 0.0)], -1.0),
             Err(ReferenceError::Radius(_))
         ));
         assert!(matches!(
-            Reference::new(&[[0.0; 3], [0.0; 3]], 0.0),
+            Reference::new(&[V3::zeros(), V3::zeros()], 0.0),
             Err(ReferenceError::Curve(CurveError::ZeroLength))
         ));
         assert!(matches!(
-            Reference::new(&[[0.0; 3], [f64::NAN, 0.0, 0.0]], 0.0),
+            Reference::new(&[V3::zeros(), V3::new(f64::NAN, 0.0, 0.0)], 0.0),
             Err(ReferenceError::Curve(CurveError::NonFinite { index: 1 }))
         ));
         // A very long curve is resampled coarser, within the point budget.
         let zig: Vec<V3> = (0..5000)
-            .map(|i| [if i % 2 == 0 { -80.0 } else { 80.0 }, i as f64 * 0.01, 0.0])
+            .map(|i| V3::new(if i % 2 == 0 { -80.0 } else { 80.0 }, i as f64 * 0.01, 0.0))
             .collect();
         let r = Reference::new(&zig, 0.0).unwrap();
         assert!(r.curve().points().len() <= MAX_REFERENCE_POINTS);

@@ -13,7 +13,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use iart_core::control::Phase;
-use iart_core::vec3::V3;
+use iart_core::V3;
 
 use crate::control::{Command, ConfigError, Measurement, Reference, Servo, ServoConfig, SERVO_HZ};
 use crate::device::openhaptics::{FrameHandler, HdFrame, LibrarySearch, OpenHaptics, RunningHd};
@@ -206,9 +206,9 @@ impl Default for ServoState {
     fn default() -> Self {
         ServoState {
             t: 0.0,
-            pos: [f64::NAN; 3],
-            vel: [f64::NAN; 3],
-            force: [0.0; 3],
+            pos: V3::repeat(f64::NAN),
+            vel: V3::repeat(f64::NAN),
+            force: V3::zeros(),
             features: [f64::NAN; 7],
             buttons: 0,
             assist_active: false,
@@ -244,9 +244,9 @@ impl Words<STATE_WORDS> for ServoState {
         let f = |i: usize| f64::from_bits(w[i]);
         ServoState {
             t: f(0),
-            pos: [f(1), f(2), f(3)],
-            vel: [f(4), f(5), f(6)],
-            force: [f(7), f(8), f(9)],
+            pos: V3::new(f(1), f(2), f(3)),
+            vel: V3::new(f(4), f(5), f(6)),
+            force: V3::new(f(7), f(8), f(9)),
             features: std::array::from_fn(|i| f(10 + i)),
             buttons: (w[17] & 0xff) as u8,
             assist_active: w[17] & (1 << 8) != 0,
@@ -516,8 +516,8 @@ impl ServoTask {
                     return Flow::Stop;
                 }
                 DeviceSample {
-                    pos: [f64::NAN; 3],
-                    vel: [f64::NAN; 3],
+                    pos: V3::repeat(f64::NAN),
+                    vel: V3::repeat(f64::NAN),
                     buttons: 0,
                 }
             }
@@ -822,13 +822,13 @@ mod tests {
                 }
             }
             Ok(DeviceSample {
-                pos: [0.0; 3],
-                vel: [0.0; 3],
+                pos: V3::zeros(),
+                vel: V3::zeros(),
                 buttons: 0,
             })
         }
         fn command(&mut self, force: V3) -> Result<(), DeviceError> {
-            if force == [0.0; 3] {
+            if force == V3::zeros() {
                 self.zeroed.fetch_add(1, Ordering::AcqRel);
             }
             Ok(())
@@ -929,9 +929,9 @@ mod tests {
         assert_eq!(ClientCommand::from_words(c.to_words()), c);
         let s = ServoState {
             t: 1.5,
-            pos: [1.0, -2.0, 3.0],
-            vel: [4.0, 5.0, -6.0],
-            force: [0.1, 0.2, -0.3],
+            pos: V3::new(1.0, -2.0, 3.0),
+            vel: V3::new(4.0, 5.0, -6.0),
+            force: V3::new(0.1, 0.2, -0.3),
             features: [1.0, 2.0, 3.0, 4.0, f64::INFINITY, 6.0, 1.0],
             buttons: 3,
             assist_active: true,

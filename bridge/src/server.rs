@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use futures::{SinkExt, StreamExt};
 use iart_core::control::Phase;
+use iart_core::V3;
 use iart_protocol::{
     BridgeWelcome, DeviceState, ErrorCode, ErrorMsg, IartCodec, Message, ProtocolError, VERSION,
 };
@@ -455,8 +456,9 @@ fn describe(e: &ProtocolError) -> String {
     format!("protocol error: {e}")
 }
 
-fn f32x3(v: [f64; 3]) -> [f32; 3] {
-    v.map(|x| x as f32)
+/// A servo vector as the protocol's plain array.
+fn f32x3(v: V3) -> [f32; 3] {
+    v.map(|x| x as f32).into()
 }
 
 /// The latest servo state as a DEVICE_STATE.

@@ -12,6 +12,7 @@ use iart_bridge::device::HapticDevice;
 use iart_bridge::handoff::{seqlock, Words};
 use iart_bridge::timing::TimingStats;
 use iart_core::control::Phase;
+use iart_core::V3;
 
 struct Counting;
 
@@ -79,8 +80,8 @@ fn servo_step_with_tracker_never_allocates() {
             let p = curve.points()[(k as usize / 10) % pts];
             let off = 20.0 * ((k as f64) * 0.002).sin();
             let meas = Measurement {
-                pos: [p[0] + off, p[1] - 0.5 * off, p[2] + 3.0],
-                vel: [100.0 * (k as f64 * 0.01).cos(), 0.0, -20.0],
+                pos: V3::new(p[0] + off, p[1] - 0.5 * off, p[2] + 3.0),
+                vel: V3::new(100.0 * (k as f64 * 0.01).cos(), 0.0, -20.0),
             };
             let cmd = Command {
                 on: (k / 700) % 3 != 0,
@@ -104,8 +105,8 @@ fn servo_step_with_tracker_never_allocates() {
     let (n, _) = count(|| {
         for k in 0..5_000u32 {
             let meas = Measurement {
-                pos: [k as f64 * 0.01, 5.0, 1.0],
-                vel: [1.0; 3],
+                pos: V3::new(k as f64 * 0.01, 5.0, 1.0),
+                vel: V3::repeat(1.0),
             };
             let cmd = Command {
                 on: true,
@@ -140,7 +141,8 @@ fn sim_device_and_handoff_never_allocate() {
             let now = std::time::Instant::now();
             timing.tick(now);
             let s = dev.read().unwrap();
-            dev.command([0.1, -0.2, (k % 7) as f64 * 0.05]).unwrap();
+            dev.command(V3::new(0.1, -0.2, (k % 7) as f64 * 0.05))
+                .unwrap();
             w.write(&S([s.pos[0], s.pos[1], s.pos[2], k as f64]));
             last = r.try_read(4).map(|v| v.0[3]).unwrap_or(last);
             timing.work_done(now);

@@ -18,6 +18,7 @@ use iart_bridge::runner::{DeviceSpec, Runner, RunnerConfig};
 use iart_bridge::server::{self, ServerConfig};
 use iart_bridge::Reference;
 use iart_core::control::Phase;
+use iart_core::V3;
 use libloading::Library;
 
 /// The fake keeps global state: one test at a time.
@@ -85,7 +86,7 @@ impl Hooks {
                 .unwrap())(code)
         }
     }
-    fn vec3(&self, name: &str) -> [f64; 3] {
+    fn vec3(&self, name: &str) -> V3 {
         let mut v = [f64::NAN; 3];
         // SAFETY: the hook writes 3 doubles.
         unsafe {
@@ -94,7 +95,7 @@ impl Hooks {
                 .get::<unsafe extern "system" fn(*mut f64)>(name.as_bytes())
                 .unwrap())(v.as_mut_ptr())
         };
-        v
+        V3::from(v)
     }
     fn set_position(&self, p: [f64; 3]) {
         // SAFETY: the hook reads 3 doubles.
@@ -108,10 +109,6 @@ impl Hooks {
     fn callbacks(&self) -> u64 {
         self.call0("fakehd_callback_count")
     }
-}
-
-fn norm(v: [f64; 3]) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
 fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
@@ -143,7 +140,9 @@ fn force_loop_survives_a_force_error_and_stops_with_zero_force_on_a_comm_error()
     assert_eq!(hooks.call0::<i32>("fakehd_force_output_enabled"), 1);
     let link = runner.link();
     link.set_connected(true);
-    link.set_reference(Reference::new(&[[-60.0, 0.0, 0.0], [60.0, 0.0, 0.0]], 0.0).unwrap());
+    link.set_reference(
+        Reference::new(&[V3::new(-60.0, 0.0, 0.0), V3::new(60.0, 0.0, 0.0)], 0.0).unwrap(),
+    );
     link.assist(true, Phase::Tracking);
     let start = hooks.callbacks();
     let beat = |d: Duration| {
@@ -159,7 +158,7 @@ fn force_loop_survives_a_force_error_and_stops_with_zero_force_on_a_comm_error()
     // Pulled towards y = 0, at most the 0.88 N clamp.
     let f = hooks.vec3("fakehd_applied_force");
     assert!(f[1] < -0.2, "force {f:?} should pull towards the line");
-    assert!(norm(f) <= 0.88 + 1e-9, "force {f:?} above the clamp");
+    assert!(f.norm() <= 0.88 + 1e-9, "force {f:?} above the clamp");
     let s = link.state();
     assert!(s.assist_active);
     assert!(
@@ -193,7 +192,7 @@ fn force_loop_survives_a_force_error_and_stops_with_zero_force_on_a_comm_error()
     assert!(s.force_latched && !s.assist_active, "{s:?}");
     assert_eq!(
         hooks.vec3("fakehd_applied_force"),
-        [0.0; 3],
+        V3::zeros(),
         "force not ramped off"
     );
     // ASSIST off, then on: assistance comes back.
@@ -203,7 +202,7 @@ fn force_loop_survives_a_force_error_and_stops_with_zero_force_on_a_comm_error()
     link.assist(true, Phase::Tracking);
     beat(Duration::from_millis(400));
     assert!(link.state().assist_active);
-    assert!(norm(hooks.vec3("fakehd_applied_force")) > 0.2);
+    assert!(hooks.vec3("fakehd_applied_force").norm() > 0.2);
 
     // A communication error: fatal.
     hooks.inject(0x0302); // HD_COMM_ERROR
@@ -226,7 +225,7 @@ fn force_loop_survives_a_force_error_and_stops_with_zero_force_on_a_comm_error()
     wait_for("the callback to finish", Duration::from_secs(1), || {
         !runner.is_running()
     });
-    assert_eq!(hooks.vec3("fakehd_applied_force"), [0.0; 3]);
+    assert_eq!(hooks.vec3("fakehd_applied_force"), V3::zeros());
     assert_eq!(hooks.call0::<i32>("fakehd_force_output_enabled"), 0);
     assert_eq!(hooks.call0::<u32>("fakehd_scheduled_count"), 0);
     let after = hooks.callbacks();
@@ -301,7 +300,7 @@ fn server_returns_the_device_fault_and_closes_the_client() {
         }
         other => panic!("expected a device fault, got {other:?}"),
     }
-    assert_eq!(hooks.vec3("fakehd_applied_force"), [0.0; 3]);
+    assert_eq!(hooks.vec3("fakehd_applied_force"), V3::zeros());
     drop(runner);
 }
 
@@ -380,14 +379,14 @@ fn a_force_error_reaches_the_client_as_one_non_fatal_error_and_holds_assistance_
             errors[0].message
         );
         assert_eq!(active, Some(0), "assistance held off while ASSIST stays on");
-        assert_eq!(hooks.vec3("fakehd_applied_force"), [0.0; 3]);
+        assert_eq!(hooks.vec3("fakehd_applied_force"), V3::zeros());
 
         // Off, then on again: assistance is back, on the same connection.
         let _ = run_for(&mut c, Duration::from_millis(100), &assist(0)).await;
         let (errors, active) = run_for(&mut c, Duration::from_millis(500), &assist(1)).await;
         assert!(errors.is_empty(), "{errors:?}");
         assert_eq!(active, Some(1), "assistance back after off, on");
-        assert!(norm(hooks.vec3("fakehd_applied_force")) > 0.2);
+        assert!(hooks.vec3("fakehd_applied_force").norm() > 0.2);
         let _ = stop_tx.send(());
         tokio::time::timeout(Duration::from_secs(2), server)
             .await
@@ -460,7 +459,7 @@ impl iart_bridge::device::openhaptics::FrameHandler for PanicsAt {
         if self.frames == self.at {
             panic!("injected panic in the HD callback");
         }
-        let _ = dev.command([0.3, 0.0, 0.0]);
+        let _ = dev.command(V3::new(0.3, 0.0, 0.0));
         iart_bridge::device::Flow::Continue
     }
     fn error(&mut self, err: DeviceError) -> iart_bridge::device::Flow {
@@ -486,7 +485,7 @@ fn a_panic_in_the_hd_callback_zeroes_the_force_and_is_reported_as_a_fault() {
     wait_for("the callback to stop", Duration::from_secs(10), || {
         running.is_done()
     });
-    assert_eq!(hooks.vec3("fakehd_applied_force"), [0.0; 3]);
+    assert_eq!(hooks.vec3("fakehd_applied_force"), V3::zeros());
     let errors = errors.lock().unwrap().clone();
     assert!(
         errors

@@ -5,7 +5,7 @@
 
 use iart_bridge::control::{Command, Measurement, Reference, Servo, ServoConfig};
 use iart_core::control::Phase;
-use iart_core::vec3::{norm, sub};
+use iart_core::V3;
 use proptest::prelude::*;
 
 fn coord() -> impl Strategy<Value = f64> {
@@ -17,8 +17,8 @@ fn coord() -> impl Strategy<Value = f64> {
     ]
 }
 
-fn v3() -> impl Strategy<Value = [f64; 3]> {
-    [coord(), coord(), coord()]
+fn v3() -> impl Strategy<Value = V3> {
+    [coord(), coord(), coord()].prop_map(V3::from)
 }
 
 fn dt() -> impl Strategy<Value = f64> {
@@ -95,8 +95,8 @@ proptest! {
             let f = s.step(&Measurement { pos, vel }, &cmd, dt);
             let d = effective_dt(&cfg, dt);
             prop_assert!(f.iter().all(|x| x.is_finite()), "non-finite force {f:?}");
-            prop_assert!(norm(f) <= clamp * (1.0 + 1e-12), "|F| = {} > clamp {clamp}", norm(f));
-            let df = norm(sub(f, prev));
+            prop_assert!(f.norm() <= clamp * (1.0 + 1e-12), "|F| = {} > clamp {clamp}", f.norm());
+            let df = (f - prev).norm();
             prop_assert!(
                 df <= cfg.rate_limit_n_per_s * d * (1.0 + 1e-9) + 1e-12,
                 "|dF| = {df} > {} * {d}", cfg.rate_limit_n_per_s
@@ -114,8 +114,8 @@ proptest! {
     fn force_is_exactly_zero_after_the_ramp_once_off(
         cfg in config(),
         warmup in prop::collection::vec((v3(), v3(), command(), dt()), 0..200),
-        pos in [-100.0..100.0f64, -100.0..100.0f64, -100.0..100.0f64],
-        vel in [-300.0..300.0f64, -300.0..300.0f64, -300.0..300.0f64],
+        pos in [-100.0..100.0f64, -100.0..100.0f64, -100.0..100.0f64].prop_map(V3::from),
+        vel in [-300.0..300.0f64, -300.0..300.0f64, -300.0..300.0f64].prop_map(V3::from),
         why_off in 0u8..3,
     ) {
         let mut s = servo(cfg, 0.0);
@@ -142,30 +142,30 @@ proptest! {
         for _ in 0..n {
             s.step(&Measurement { pos, vel }, &off, 0.001);
         }
-        prop_assert_eq!(s.force(), [0.0; 3]);
+        prop_assert_eq!(s.force(), V3::zeros());
         prop_assert!(!s.assist_active());
         prop_assert_eq!(s.gain(), 0.0);
     }
 
     #[test]
     fn a_new_assist_after_the_latch_brings_the_force_back(
-        pos in [-100.0..100.0f64, -100.0..100.0f64, 5.0..100.0f64],
+        pos in [-100.0..100.0f64, -100.0..100.0f64, 5.0..100.0f64].prop_map(V3::from),
     ) {
         // The circle lies in a tilted plane through the origin; a point 5+ mm off it in z is off the
         // curve, so the ER force is non-zero.
         let cfg = ServoConfig::default();
         let mut s = servo(cfg, 0.0);
-        let vel = [0.0; 3];
+        let vel = V3::zeros();
         let on = |seq| Command { on: true, phase: Phase::Tracking, assist_seq: seq, stale: false };
         s.step(&Measurement { pos, vel }, &Command { stale: true, ..on(1) }, 0.001);
         for _ in 0..200 {
             s.step(&Measurement { pos, vel }, &on(1), 0.001);
         }
-        prop_assert_eq!(s.force(), [0.0; 3]);
+        prop_assert_eq!(s.force(), V3::zeros());
         for _ in 0..200 {
             s.step(&Measurement { pos, vel }, &on(2), 0.001);
         }
         prop_assert!(s.assist_active());
-        prop_assert!(norm(s.force()) > 0.0);
+        prop_assert!(s.force().norm() > 0.0);
     }
 }

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::curves::Curve;
 use crate::features::Closest;
-use crate::vec3::{add, dist, norm, scale, sub, V3};
+use crate::V3;
 
 /// Default stiffness (N/mm).
 pub const DEFAULT_KP_N_PER_MM: f64 = 0.1;
@@ -83,7 +83,7 @@ impl ForceShaper {
         let raw = if raw.iter().all(|v| v.is_finite()) {
             raw
         } else {
-            [0.0; 3]
+            V3::zeros()
         };
         let target_gain = if active { 1.0 } else { 0.0 };
         let max_dg = if lim.ramp_s > 0.0 {
@@ -95,25 +95,25 @@ impl ForceShaper {
         self.gain = self.gain.clamp(0.0, 1.0);
 
         let clamp = lim.clamp_n;
-        let mut desired = scale(raw, self.gain);
-        let n = norm(desired);
+        let mut desired = raw * self.gain;
+        let n = desired.norm();
         if n > clamp {
-            desired = scale(desired, clamp / n);
+            desired *= clamp / n;
         }
         // Move from the last force towards the desired one by at most rate · dt. The result lies on the
         // segment between two points inside the clamp ball, so it stays inside it.
-        let delta = sub(desired, self.force);
-        let dn = norm(delta);
+        let delta = desired - self.force;
+        let dn = delta.norm();
         let max_df = lim.rate_limit_n_per_s * dt;
         let mut f = if dn <= max_df {
             desired
         } else {
-            add(self.force, scale(delta, max_df / dn))
+            self.force + delta * (max_df / dn)
         };
         // Guard against rounding at the boundary.
-        let fn_ = norm(f);
+        let fn_ = f.norm();
         if fn_ > clamp {
-            f = scale(f, clamp / fn_);
+            f *= clamp / fn_;
         }
         self.force = f;
         f
@@ -187,9 +187,9 @@ pub struct Target {
 /// `x`, `x_d` in mm, `xdot` in mm/s, `d`, `r` in mm, `kp` in N/mm, `kd` in N·s/mm.
 pub fn er_force(x: V3, xdot: V3, x_d: V3, d: f64, r: f64, kp: f64, kd: f64) -> V3 {
     if d > r {
-        sub(scale(sub(x_d, x), kp), scale(xdot, kd))
+        (x_d - x) * kp - xdot * kd
     } else {
-        [0.0; 3]
+        V3::zeros()
     }
 }
 
@@ -204,11 +204,11 @@ pub fn target_point(curve: &Curve, closest: &Closest, x: V3, phase: Phase, r: f6
         Phase::Tracking => closest.point,
         Phase::Returning => curve.start(),
     };
-    let d = dist(reference, x);
+    let d = reference.metric_distance(&x);
     let x_d = if r <= 0.0 {
         reference
     } else if d > r {
-        add(reference, scale(sub(x, reference), r / d))
+        reference + (x - reference) * (r / d)
     } else {
         x
     };
@@ -221,66 +221,93 @@ mod tests {
     use crate::features::closest_point;
 
     fn line() -> Curve {
-        Curve::from_points(&[[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]], 1.0).unwrap()
+        Curve::from_points(&[V3::new(0.0, 0.0, 0.0), V3::new(100.0, 0.0, 0.0)], 1.0).unwrap()
     }
 
     #[test]
     fn er_force_is_pd_outside_zone_and_zero_inside() {
         let f = er_force(
-            [1.0, 2.0, 3.0],
-            [10.0, 0.0, -20.0],
-            [1.0, 12.0, 3.0],
+            V3::new(1.0, 2.0, 3.0),
+            V3::new(10.0, 0.0, -20.0),
+            V3::new(1.0, 12.0, 3.0),
             10.0,
             0.0,
             0.1,
             0.001,
         );
-        let want = [-0.01, 1.0, 0.02];
+        let want = V3::new(-0.01, 1.0, 0.02);
         for i in 0..3 {
             assert!((f[i] - want[i]).abs() < 1e-12, "{f:?}");
         }
         assert_eq!(
-            er_force([0.0; 3], [5.0; 3], [1.0; 3], 2.0, 2.0, 0.1, 0.001),
-            [0.0; 3]
+            er_force(
+                V3::zeros(),
+                V3::repeat(5.0),
+                V3::repeat(1.0),
+                2.0,
+                2.0,
+                0.1,
+                0.001
+            ),
+            V3::zeros()
         );
         assert_eq!(
-            er_force([0.0; 3], [5.0; 3], [1.0; 3], f64::NAN, 0.0, 0.1, 0.001),
-            [0.0; 3]
+            er_force(
+                V3::zeros(),
+                V3::repeat(5.0),
+                V3::repeat(1.0),
+                f64::NAN,
+                0.0,
+                0.1,
+                0.001
+            ),
+            V3::zeros()
         );
+    }
+
+    #[test]
+    fn a_target_serialises_its_point_as_a_plain_array_and_reads_back() {
+        let t = Target {
+            x_d: V3::new(1.0, -2.5, 3.0),
+            d: 0.5,
+        };
+        let json = serde_json::to_string(&t).unwrap();
+        assert_eq!(json, r#"{"x_d":[1.0,-2.5,3.0],"d":0.5}"#);
+        assert_eq!(serde_json::from_str::<Target>(&json).unwrap(), t);
     }
 
     #[test]
     fn target_on_curve_tube_and_start() {
         let c = line();
-        let x = [40.0, 10.0, 0.0];
+        let x = V3::new(40.0, 10.0, 0.0);
         let cl = closest_point(&c, x);
         let t = target_point(&c, &cl, x, Phase::Tracking, 0.0);
-        assert_eq!(t.x_d, [40.0, 0.0, 0.0]);
+        assert_eq!(t.x_d, V3::new(40.0, 0.0, 0.0));
         assert_eq!(t.d, 10.0);
         let t = target_point(&c, &cl, x, Phase::Tracking, 4.0);
-        assert!(norm(sub(t.x_d, [40.0, 4.0, 0.0])) < 1e-12);
+        assert!((t.x_d - V3::new(40.0, 4.0, 0.0)).norm() < 1e-12);
         let p = ErParams {
             r: 4.0,
             ..ErParams::default()
         };
-        let f = p.force(x, [0.0; 3], &t);
+        let f = p.force(x, V3::zeros(), &t);
         assert!((f[1] + 0.6).abs() < 1e-12, "{f:?}");
-        let inside = [40.0, 3.0, 0.0];
+        let inside = V3::new(40.0, 3.0, 0.0);
         let cl = closest_point(&c, inside);
         let t = target_point(&c, &cl, inside, Phase::Tracking, 4.0);
-        assert_eq!(p.force(inside, [1.0; 3], &t), [0.0; 3]);
+        assert_eq!(p.force(inside, V3::repeat(1.0), &t), V3::zeros());
         let t = target_point(&c, &cl, x, Phase::Returning, 0.0);
-        assert_eq!(t.x_d, [0.0; 3]);
-        assert!((t.d - norm(x)).abs() < 1e-12);
+        assert_eq!(t.x_d, V3::zeros());
+        assert!((t.d - x.norm()).abs() < 1e-12);
     }
 
     #[test]
     fn shaper_ramps_clamps_and_rate_limits() {
         let lim = ForceLimits::default();
         let mut sh = ForceShaper::new();
-        let raw = [0.3, 0.0, 0.0];
+        let raw = V3::new(0.3, 0.0, 0.0);
         // Ramp: after 50 ms at 1 kHz the gain is 0.5 and the force half the raw force.
-        let mut f = [0.0; 3];
+        let mut f = V3::zeros();
         for _ in 0..50 {
             f = sh.step(raw, true, 0.001, &lim);
         }
@@ -288,21 +315,24 @@ mod tests {
         assert!((f[0] - 0.15).abs() < 1e-9, "{f:?}");
         // Clamp: a large raw force is cut to clamp_n once the gain is 1.
         for _ in 0..200 {
-            f = sh.step([0.0, 10.0, 0.0], true, 0.001, &lim);
+            f = sh.step(V3::new(0.0, 10.0, 0.0), true, 0.001, &lim);
         }
-        assert!((norm(f) - lim.clamp_n).abs() < 1e-9, "{f:?}");
+        assert!((f.norm() - lim.clamp_n).abs() < 1e-9, "{f:?}");
         // Rate limit: a reversal moves by at most rate · dt per step.
         let before = sh.force();
-        let after = sh.step([0.0, -10.0, 0.0], true, 0.001, &lim);
-        assert!(norm(sub(after, before)) <= lim.rate_limit_n_per_s * 0.001 + 1e-12);
+        let after = sh.step(V3::new(0.0, -10.0, 0.0), true, 0.001, &lim);
+        assert!((after - before).norm() <= lim.rate_limit_n_per_s * 0.001 + 1e-12);
         // Off: ramps down and reaches exactly zero.
         for _ in 0..200 {
-            f = sh.step([0.0, -10.0, 0.0], false, 0.001, &lim);
+            f = sh.step(V3::new(0.0, -10.0, 0.0), false, 0.001, &lim);
         }
-        assert_eq!(f, [0.0; 3]);
+        assert_eq!(f, V3::zeros());
         assert_eq!(sh.gain(), 0.0);
         // Non-finite raw counts as zero.
         let mut sh = ForceShaper::new();
-        assert_eq!(sh.step([f64::NAN, 0.0, 0.0], true, 0.001, &lim), [0.0; 3]);
+        assert_eq!(
+            sh.step(V3::new(f64::NAN, 0.0, 0.0), true, 0.001, &lim),
+            V3::zeros()
+        );
     }
 }

@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use crate::vec3::{dist, lerp, V3};
+use crate::V3;
 
 /// Default resampling spacing (mm) for CSV and library curves.
 pub const DEFAULT_SPACING_MM: f64 = 1.0;
@@ -119,7 +119,7 @@ impl Curve {
                     cum.push(0.0);
                 }
                 Some(&q) => {
-                    let d = dist(p, q);
+                    let d = p.metric_distance(&q);
                     if d > 0.0 {
                         pts.push(p);
                         cum.push(cum[cum.len() - 1] + d);
@@ -131,7 +131,7 @@ impl Curve {
         if pts.len() < 2 || length <= 1e-9 {
             return Err(CurveError::ZeroLength);
         }
-        let closed = dist(points[0], points[points.len() - 1]) <= CLOSED_TOL_MM;
+        let closed = points[0].metric_distance(&points[points.len() - 1]) <= CLOSED_TOL_MM;
         let n_f = (length / spacing - 1e-9).ceil().max(1.0);
         if n_f + 1.0 > MAX_POINTS as f64 {
             return Err(CurveError::TooManyPoints(n_f as usize + 1));
@@ -147,7 +147,9 @@ impl Curve {
             }
             let seg = cum[j + 1] - cum[j];
             let u = ((s - cum[j]) / seg).clamp(0.0, 1.0);
-            out.push(lerp(pts[j], pts[j + 1], u));
+            // a + (b − a)·u, as everywhere in core, rather than nalgebra's `lerp` (a·(1 − u) + b·u): the
+            // resampled points, and so every simulation, keep the bits they had on plain arrays.
+            out.push(pts[j] + (pts[j + 1] - pts[j]) * u);
         }
         if closed {
             out[n] = out[0];
@@ -238,7 +240,7 @@ impl Curve {
         let f = s / self.spacing;
         let i = (f.floor() as usize).min(n - 1);
         let u = (f - i as f64).clamp(0.0, 1.0);
-        lerp(self.points[i], self.points[i + 1], u)
+        self.points[i] + (self.points[i + 1] - self.points[i]) * u
     }
 
     /// Unit tangent of the segment containing arc length `s`.
@@ -246,12 +248,12 @@ impl Curve {
         let s = self.normalize_s(s);
         let n = self.segment_count();
         let i = ((s / self.spacing).floor() as usize).min(n - 1);
-        let d = crate::vec3::sub(self.points[i + 1], self.points[i]);
-        let l = crate::vec3::norm(d);
+        let d = self.points[i + 1] - self.points[i];
+        let l = d.norm();
         if l > 0.0 {
-            crate::vec3::scale(d, 1.0 / l)
+            d * (1.0 / l)
         } else {
-            [1.0, 0.0, 0.0]
+            V3::new(1.0, 0.0, 0.0)
         }
     }
 }
@@ -299,7 +301,7 @@ pub fn parse_csv_points(text: &str) -> Result<Vec<V3>, CurveError> {
                 message: format!("expected 3 fields (x,y,z), found {}", fields.len()),
             });
         }
-        let mut p = [0.0; 3];
+        let mut p = V3::zeros();
         for (c, slot) in p.iter_mut().enumerate() {
             let Some(f) = fields.get(c) else {
                 return Err(CurveError::Csv {
@@ -745,39 +747,41 @@ pub fn build<S: AsRef<str>>(name: &str, params: &[(S, f64)]) -> Result<Curve, Cu
     use std::f64::consts::{FRAC_PI_2, PI, TAU};
     let pts: Vec<V3> = match name {
         "line" => vec![
-            [get("x1"), get("y1"), get("z1")],
-            [get("x2"), get("y2"), get("z2")],
+            V3::new(get("x1"), get("y1"), get("z1")),
+            V3::new(get("x2"), get("y2"), get("z2")),
         ],
         "circle" => {
             let (r, tilt) = (get("radius"), get("tilt_deg").to_radians());
-            dense(0.0, TAU, |t| tilt_x([r * t.cos(), r * t.sin(), 0.0], tilt))
+            dense(0.0, TAU, |t| {
+                tilt_x(V3::new(r * t.cos(), r * t.sin(), 0.0), tilt)
+            })
         }
         "helix" => {
             let (r, pitch, turns) = (get("radius"), get("pitch"), get("turns"));
             let z0 = -pitch * turns / 2.0;
             dense(0.0, TAU * turns, |t| {
-                [r * t.cos(), r * t.sin(), z0 + pitch * t / TAU]
+                V3::new(r * t.cos(), r * t.sin(), z0 + pitch * t / TAU)
             })
         }
         "figure8" => {
             let (a, b, h, g) = (get("width"), get("height"), get("depth"), get("gap"));
             // Crossing at t = pi (z = -g/2) and t = 2 pi (z = +g/2): the branches are g apart there.
             dense(FRAC_PI_2, FRAC_PI_2 + TAU, |t| {
-                [
+                V3::new(
                     a * t.sin(),
                     b * (2.0 * t).sin(),
                     h * t.sin().powi(2) + 0.5 * g * t.cos(),
-                ]
+                )
             })
         }
         "trefoil" => {
             let k = get("scale");
             dense(0.0, TAU, |t| {
-                [
+                V3::new(
                     k * (t.sin() + 2.0 * (2.0 * t).sin()),
                     k * (t.cos() - 2.0 * (2.0 * t).cos()),
                     -k * (3.0 * t).sin(),
-                ]
+                )
             })
         }
         "spiral" => {
@@ -785,25 +789,25 @@ pub fn build<S: AsRef<str>>(name: &str, params: &[(S, f64)]) -> Result<Curve, Cu
             dense(0.0, 1.0, |u| {
                 let r = r0 + (r1 - r0) * u;
                 let th = TAU * turns * u;
-                [r * th.cos(), r * th.sin(), rise * (u - 0.5)]
+                V3::new(r * th.cos(), r * th.sin(), rise * (u - 0.5))
             })
         }
         "sinusoid" => {
             let (len, amp, cyc, depth) =
                 (get("length"), get("amplitude"), get("cycles"), get("depth"));
             dense(0.0, 1.0, |u| {
-                [
+                V3::new(
                     -len / 2.0 + len * u,
                     amp * (TAU * cyc * u).sin(),
                     depth * (PI * u).sin(),
-                ]
+                )
             })
         }
         "square" => {
             let (h, tilt) = (get("side") / 2.0, get("tilt_deg").to_radians());
             [[0.0, -h], [h, -h], [h, h], [-h, h], [-h, -h], [0.0, -h]]
                 .iter()
-                .map(|q| tilt_x([q[0], q[1], 0.0], tilt))
+                .map(|q| tilt_x(V3::new(q[0], q[1], 0.0), tilt))
                 .collect()
         }
         "zigzag" => {
@@ -816,7 +820,7 @@ pub fn build<S: AsRef<str>>(name: &str, params: &[(S, f64)]) -> Result<Curve, Cu
             (0..=n)
                 .map(|k| {
                     let y = if k % 2 == 1 { amp } else { -amp };
-                    [-w / 2.0 + w * k as f64 / n as f64, y, 0.0]
+                    V3::new(-w / 2.0 + w * k as f64 / n as f64, y, 0.0)
                 })
                 .collect()
         }
@@ -844,7 +848,7 @@ pub fn build<S: AsRef<str>>(name: &str, params: &[(S, f64)]) -> Result<Curve, Cu
             let (fx, fy) = (get("fx").round(), get("fy").round());
             let ph = get("phase_deg").to_radians();
             dense(0.0, TAU, |t| {
-                [a * (fx * t + ph).sin(), b * (fy * t).sin(), h * t.sin()]
+                V3::new(a * (fx * t + ph).sin(), b * (fy * t).sin(), h * t.sin())
             })
         }
         "rose" => {
@@ -854,7 +858,7 @@ pub fn build<S: AsRef<str>>(name: &str, params: &[(S, f64)]) -> Result<Curve, Cu
             let k = if k % 2.0 == 0.0 { k + 1.0 } else { k };
             dense(0.0, PI, |th| {
                 let rho = r * (k * th).cos();
-                [rho * th.cos(), rho * th.sin(), lift * (2.0 * th).sin()]
+                V3::new(rho * th.cos(), rho * th.sin(), lift * (2.0 * th).sin())
             })
         }
         _ => unreachable!("every TABLE entry is built above"),
@@ -883,7 +887,7 @@ const ARC_POINTS: usize = 64;
 fn arc(c: [f64; 2], r: f64, a0: f64, a1: f64) -> impl Iterator<Item = V3> {
     (1..=ARC_POINTS).map(move |k| {
         let a = a0 + (a1 - a0) * k as f64 / ARC_POINTS as f64;
-        [c[0] + r * a.cos(), c[1] + r * a.sin(), 0.0]
+        V3::new(c[0] + r * a.cos(), c[1] + r * a.sin(), 0.0)
     })
 }
 
@@ -893,15 +897,15 @@ fn arc(c: [f64; 2], r: f64, a0: f64, a1: f64) -> impl Iterator<Item = V3> {
 fn rounded_rect(hw: f64, hh: f64, r: f64) -> Vec<V3> {
     use std::f64::consts::{FRAC_PI_2, PI};
     let (xr, yr) = (hw - r, hh - r);
-    let mut pts = vec![[0.0, -hh, 0.0], [xr, -hh, 0.0]];
+    let mut pts = vec![V3::new(0.0, -hh, 0.0), V3::new(xr, -hh, 0.0)];
     pts.extend(arc([xr, -yr], r, -FRAC_PI_2, 0.0));
-    pts.push([hw, yr, 0.0]);
+    pts.push(V3::new(hw, yr, 0.0));
     pts.extend(arc([xr, yr], r, 0.0, FRAC_PI_2));
-    pts.push([-xr, hh, 0.0]);
+    pts.push(V3::new(-xr, hh, 0.0));
     pts.extend(arc([-xr, yr], r, FRAC_PI_2, PI));
-    pts.push([-hw, -yr, 0.0]);
+    pts.push(V3::new(-hw, -yr, 0.0));
     pts.extend(arc([-xr, -yr], r, PI, 1.5 * PI));
-    pts.push([0.0, -hh, 0.0]);
+    pts.push(V3::new(0.0, -hh, 0.0));
     pts
 }
 
@@ -912,21 +916,21 @@ fn meander(legs: usize, len: f64, d: f64, r: f64) -> Vec<V3> {
     use std::f64::consts::{FRAC_PI_2, PI};
     let (xl, xr) = (-len / 2.0, len / 2.0);
     let y0 = -((legs - 1) as f64) * d / 2.0;
-    let mut pts = vec![[xl, y0, 0.0]];
+    let mut pts = vec![V3::new(xl, y0, 0.0)];
     for i in 0..legs {
         let y = y0 + i as f64 * d;
         let right = i % 2 == 0;
-        pts.push([if right { xr } else { xl }, y, 0.0]);
+        pts.push(V3::new(if right { xr } else { xl }, y, 0.0));
         if i + 1 == legs {
             break;
         }
         if right {
             pts.extend(arc([xr, y + r], r, -FRAC_PI_2, 0.0));
-            pts.push([xr + r, y + d - r, 0.0]);
+            pts.push(V3::new(xr + r, y + d - r, 0.0));
             pts.extend(arc([xr, y + d - r], r, 0.0, FRAC_PI_2));
         } else {
             pts.extend(arc([xl, y + r], r, -FRAC_PI_2, -PI));
-            pts.push([xl - r, y + d - r, 0.0]);
+            pts.push(V3::new(xl - r, y + d - r, 0.0));
             pts.extend(arc([xl, y + d - r], r, PI, FRAC_PI_2));
         }
     }
@@ -934,11 +938,11 @@ fn meander(legs: usize, len: f64, d: f64, r: f64) -> Vec<V3> {
 }
 
 fn tilt_x(q: V3, a: f64) -> V3 {
-    [
+    V3::new(
         q[0],
         q[1] * a.cos() - q[2] * a.sin(),
         q[1] * a.sin() + q[2] * a.cos(),
-    ]
+    )
 }
 
 #[cfg(test)]
@@ -947,18 +951,25 @@ mod tests {
 
     #[test]
     fn resample_is_uniform_and_keeps_length() {
-        let c = Curve::from_points(&[[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 7.5, 0.0]], 1.0)
-            .unwrap();
+        let c = Curve::from_points(
+            &[
+                V3::new(0.0, 0.0, 0.0),
+                V3::new(10.0, 0.0, 0.0),
+                V3::new(10.0, 7.5, 0.0),
+            ],
+            1.0,
+        )
+        .unwrap();
         assert!((c.length() - 17.5).abs() < 1e-12);
         assert_eq!(c.segment_count(), 18);
         assert!((c.spacing() - 17.5 / 18.0).abs() < 1e-12);
-        assert_eq!(c.end(), [10.0, 7.5, 0.0]);
+        assert_eq!(c.end(), V3::new(10.0, 7.5, 0.0));
         assert!(!c.is_closed());
         // Vertices sit at multiples of the spacing along the input polyline (the corner at s = 10 falls
         // between vertices 10 and 11, so the resampled polyline cuts it slightly).
         let sp = c.spacing();
-        assert!(dist(c.points()[10], [10.0 * sp, 0.0, 0.0]) < 1e-12);
-        assert!(dist(c.points()[11], [10.0, 11.0 * sp - 10.0, 0.0]) < 1e-12);
+        assert!(c.points()[10].metric_distance(&V3::new(10.0 * sp, 0.0, 0.0)) < 1e-12);
+        assert!(c.points()[11].metric_distance(&V3::new(10.0, 11.0 * sp - 10.0, 0.0)) < 1e-12);
     }
 
     #[test]
@@ -967,30 +978,30 @@ mod tests {
         assert!(c.is_closed());
         assert_eq!(c.start(), c.end());
         let l = c.length();
-        assert!(dist(c.point_at(-1.0), c.point_at(l - 1.0)) < 1e-9);
+        assert!(c.point_at(-1.0).metric_distance(&c.point_at(l - 1.0)) < 1e-9);
         assert!((l - 2.0 * std::f64::consts::PI * 20.0).abs() < 0.01);
     }
 
     #[test]
     fn from_points_errors() {
         assert_eq!(
-            Curve::from_points(&[[0.0; 3]], 1.0),
+            Curve::from_points(&[V3::zeros()], 1.0),
             Err(CurveError::TooFewPoints(1))
         );
         assert_eq!(
-            Curve::from_points(&[[0.0; 3], [0.0; 3]], 1.0),
+            Curve::from_points(&[V3::zeros(), V3::zeros()], 1.0),
             Err(CurveError::ZeroLength)
         );
         assert_eq!(
-            Curve::from_points(&[[0.0; 3], [f64::NAN, 0.0, 0.0]], 1.0),
+            Curve::from_points(&[V3::zeros(), V3::new(f64::NAN, 0.0, 0.0)], 1.0),
             Err(CurveError::NonFinite { index: 1 })
         );
         assert!(matches!(
-            Curve::from_points(&[[0.0; 3], [1.0, 0.0, 0.0]], 0.0),
+            Curve::from_points(&[V3::zeros(), V3::new(1.0, 0.0, 0.0)], 0.0),
             Err(CurveError::BadSpacing(_))
         ));
         assert!(matches!(
-            Curve::from_points(&[[0.0; 3], [1.0e6, 0.0, 0.0]], 0.001),
+            Curve::from_points(&[V3::zeros(), V3::new(1.0e6, 0.0, 0.0)], 0.001),
             Err(CurveError::TooManyPoints(_))
         ));
     }
@@ -1006,7 +1017,7 @@ mod tests {
         let c2 = Curve::from_csv_str_with_spacing(&text, c.spacing()).unwrap();
         assert_eq!(c2.segment_count(), c.segment_count());
         for (a, b) in c2.points().iter().zip(c.points()) {
-            assert!(dist(*a, *b) < 0.1);
+            assert!(a.metric_distance(b) < 0.1);
         }
     }
 
@@ -1100,7 +1111,7 @@ mod tests {
         let mut best = f64::INFINITY;
         for i in 0..n {
             for j in (i + n / 4)..(i + 3 * n / 4).min(n) {
-                best = best.min(dist(pts[i], pts[j]));
+                best = best.min(pts[i].metric_distance(&pts[j]));
             }
         }
         assert!(best > 2.5 && best < 3.5, "closest approach {best}");
@@ -1144,7 +1155,7 @@ mod tests {
             &c,
             legs * len + (legs - 1.0) * (PI * r + d - 2.0 * r)
         ));
-        assert_eq!(c.start(), [-30.0, -30.0, 0.0]);
+        assert_eq!(c.start(), V3::new(-30.0, -30.0, 0.0));
         // A radius over half the pitch makes hairpins.
         let c = build(
             "meander",

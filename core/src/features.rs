@@ -21,7 +21,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::curves::Curve;
-use crate::vec3::{cross, dist2, dot, lerp, norm, sub, V3};
+use crate::V3;
 
 /// Half-distance along the curve (mm) between the three points whose circumradius is `rc`.
 pub const DEFAULT_RC_H_MM: f64 = 5.0;
@@ -102,7 +102,7 @@ impl LocalState {
 
     /// The error vector `x_l - x`.
     pub fn error(&self) -> V3 {
-        [self.ex, self.ey, self.ez]
+        V3::new(self.ex, self.ey, self.ez)
     }
 
     /// Whether the patient is tracking ([`is_tracking`]).
@@ -138,15 +138,15 @@ fn search_segments(curve: &Curve, x: V3, i_lo: i64, i_hi: i64) -> (V3, f64, f64)
     for i in lo..=hi {
         let k = i.rem_euclid(n) as usize;
         let (a, b) = (pts[k], pts[k + 1]);
-        let ab = sub(b, a);
-        let l2 = dot(ab, ab);
+        let ab = b - a;
+        let l2 = ab.dot(&ab);
         let u = if l2 > 0.0 {
-            (dot(sub(x, a), ab) / l2).clamp(0.0, 1.0)
+            ((x - a).dot(&ab) / l2).clamp(0.0, 1.0)
         } else {
             0.0
         };
-        let q = lerp(a, b, u);
-        let d2 = dist2(q, x);
+        let q = a + (b - a) * u;
+        let d2 = (q - x).norm_squared();
         if d2 <= best.2 {
             best = (q, (i as f64 + u) * sp, d2);
         }
@@ -183,11 +183,11 @@ fn segment_range(curve: &Curve, s_from: f64, s_to: f64) -> (i64, i64) {
 
 /// Circumradius (mm) of triangle `a, b, c`; `+inf` when collinear within [`COLLINEAR_TOL`].
 pub fn circumradius(a: V3, b: V3, c: V3) -> f64 {
-    let ab = sub(b, a);
-    let ac = sub(c, a);
-    let bc = sub(c, b);
-    let (lab, lac, lbc) = (norm(ab), norm(ac), norm(bc));
-    let cr = norm(cross(ab, ac));
+    let ab = b - a;
+    let ac = c - a;
+    let bc = c - b;
+    let (lab, lac, lbc) = (ab.norm(), ac.norm(), bc.norm());
+    let cr = ab.cross(&ac).norm();
     if lab == 0.0 || lac == 0.0 || lbc == 0.0 || cr <= COLLINEAR_TOL * lab * lac {
         return f64::INFINITY;
     }
@@ -234,14 +234,14 @@ pub fn local_state(
     is_track: bool,
     h: f64,
 ) -> LocalState {
-    let e = sub(closest.point, x);
+    let e = closest.point - x;
     LocalState {
         ex: e[0],
         ey: e[1],
         ez: e[2],
-        e: norm(e),
+        e: e.norm(),
         rc: radius_of_curvature(curve, closest.s, h),
-        v: norm(vel),
+        v: vel.norm(),
         is_track: if is_track { 1.0 } else { 0.0 },
     }
 }
@@ -428,7 +428,6 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::curves::build;
-    use crate::vec3::{add, scale};
 
     #[test]
     fn the_phase_rule_counts_half_and_above_as_tracking_and_nan_as_returning() {
@@ -459,7 +458,7 @@ mod tests {
                     s += 0.37;
                 }
                 // Through the full pipeline, from a cursor off the curve.
-                let st = global_state(&c, [0.5 * r, 0.0, 0.0], [0.0; 3], true);
+                let st = global_state(&c, V3::new(0.5 * r, 0.0, 0.0), V3::zeros(), true);
                 assert!((st.rc - r).abs() / r < 0.01);
             }
         }
@@ -491,18 +490,19 @@ mod tests {
 
     #[test]
     fn known_offset_gives_exact_error_vector() {
-        let c = Curve::from_points(&[[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]], 1.0).unwrap();
-        let x = [37.25, 3.0, -4.0];
-        let st = global_state(&c, x, [3.0, 4.0, 12.0], true);
-        assert_eq!(st.error(), [0.0, -3.0, 4.0]);
+        let c =
+            Curve::from_points(&[V3::new(0.0, 0.0, 0.0), V3::new(100.0, 0.0, 0.0)], 1.0).unwrap();
+        let x = V3::new(37.25, 3.0, -4.0);
+        let st = global_state(&c, x, V3::new(3.0, 4.0, 12.0), true);
+        assert_eq!(st.error(), V3::new(0.0, -3.0, 4.0));
         assert_eq!(st.e, 5.0);
         assert_eq!(st.v, 13.0);
         assert_eq!(st.is_track, 1.0);
         let c2 = closest_point(&c, x);
         assert!((c2.s - 37.25).abs() < 1e-12);
         // Beyond the end: the end point is closest.
-        let st = global_state(&c, [110.0, 0.0, 0.0], [0.0; 3], false);
-        assert_eq!(st.error(), [-10.0, 0.0, 0.0]);
+        let st = global_state(&c, V3::new(110.0, 0.0, 0.0), V3::zeros(), false);
+        assert_eq!(st.error(), V3::new(-10.0, 0.0, 0.0));
         assert_eq!(st.is_track, 0.0);
         assert_eq!(st.to_f32()[3], 10.0);
     }
@@ -514,7 +514,7 @@ mod tests {
         let gap = 3.0;
         let c = build("figure8", &[("gap", gap)]).unwrap();
         // First crossing (t = pi) is where z = -gap/2; the other branch is above it.
-        let s_cross = closest_point(&c, [0.0, 0.0, -gap / 2.0]).s;
+        let s_cross = closest_point(&c, V3::new(0.0, 0.0, -gap / 2.0)).s;
         assert!(s_cross > 50.0 && s_cross < c.length() / 2.0);
         let mut tracker = Tracker::new(c.clone());
         let mut prev_t: Option<f64> = None;
@@ -522,7 +522,7 @@ mod tests {
         let mut global_jumped = false;
         let mut s = 0.0;
         while s < s_cross + 40.0 {
-            let x = add(c.point_at(s), [0.0, 0.0, 2.0]);
+            let x = c.point_at(s) + V3::new(0.0, 0.0, 2.0);
             let t = tracker.locate(x).s;
             let g = closest_point(&c, x).s;
             if let Some(p) = prev_t {
@@ -561,8 +561,8 @@ mod tests {
         let mut s = 0.0;
         while s < c.length() - 200.0 {
             // 3 mm up: 1 mm from the next turn.
-            let x = add(c.point_at(s), [0.0, 0.0, 3.0]);
-            let st = tracker.update(x, [0.0; 3], true);
+            let x = c.point_at(s) + V3::new(0.0, 0.0, 3.0);
+            let st = tracker.update(x, V3::zeros(), true);
             assert!((st.e - 3.0).abs() < 0.05, "s={s}: e={}", st.e);
             assert!(tracker.last_s() >= prev - 0.5);
             prev = tracker.last_s();
@@ -617,7 +617,7 @@ mod tests {
         let mut tracker = Tracker::with_config(c.clone(), cfg);
         let s0 = 100.0;
         tracker.locate(c.point_at(s0));
-        let x = add(c.point_at(s0), [0.0, 0.0, 14.0]);
+        let x = c.point_at(s0) + V3::new(0.0, 0.0, 14.0);
         for _ in 0..cfg.recover_samples - 1 {
             let got = tracker.locate(x);
             assert!((got.distance - 14.0).abs() < 0.1);
@@ -635,7 +635,7 @@ mod tests {
         let mut tracker = Tracker::new(c.clone());
         tracker.locate(c.point_at(100.0));
         // 12 mm above, 8 mm below the next turn: excess 4 < margin.
-        let x = add(c.point_at(100.0), scale([0.0, 0.0, 1.0], 12.0));
+        let x = c.point_at(100.0) + V3::new(0.0, 0.0, 1.0) * 12.0;
         for _ in 0..100 {
             tracker.locate(x);
         }

@@ -11,7 +11,7 @@
 //! - [`control`]: the error-reduction law `Kp (x_d - x) - Kd xdot` and the choice of its target `x_d`.
 //! - [`sim`]: the simulated patient, therapists, override rule and the world that runs them together.
 //! - [`stats`]: the nearest-rank percentile and the interpolated quantile, for every figure.
-//! - [`vec3`]: the small `[f64; 3]` helpers the others use.
+//! - [`V3`]: a point or vector, nalgebra's stack `Vector3<f64>`.
 //! - [`kernels`] and [`fastmath`]: the LSTM's packed GEMM microkernels (AVX-512, AVX2+FMA, portable), its
 //!   cell step and vectorisable `exp`/`sigmoid`/`tanh`, shared by the trainer and the native inference
 //!   engine.
@@ -23,8 +23,12 @@ pub mod features;
 pub mod kernels;
 pub mod sim;
 pub mod stats;
-pub mod vec3;
 
 pub use control::{er_force, target_point, ErParams, Phase, Target};
 pub use curves::{Curve, CurveError, CurveInfo};
 pub use features::{Closest, LocalState, Tracker, TrackerConfig};
+
+/// A point or vector in the device frame (mm, mm/s or N, by use): nalgebra's `Vector3<f64>`, a `Copy`
+/// value on the stack, so the servo computes with it without allocating. The wire protocol keeps plain
+/// arrays; convert at the boundary (`V3::from(array)`, `.into()`).
+pub type V3 = nalgebra::Vector3<f64>;

@@ -8,7 +8,7 @@ use iart_core::sim::{
     simulate, therapist_by_name, AssistMode, History, HistoryParams, Patient, SimError, SimSample,
     Subject, World, WorldConfig,
 };
-use iart_core::vec3::{dist, norm};
+use iart_core::V3;
 
 fn curve(name: &str) -> iart_core::Curve {
     build(name, &[] as &[(&str, f64)]).unwrap()
@@ -75,8 +75,12 @@ fn world_frames_have_increasing_seq_and_time_and_complete_trials() {
     );
     // e is the norm of the error vector in every frame.
     for x in &s {
-        let ev = [x.features[0], x.features[1], x.features[2]].map(f64::from);
-        assert!((norm(ev) - x.features[3] as f64).abs() < 1e-3);
+        let ev = V3::new(
+            x.features[0].into(),
+            x.features[1].into(),
+            x.features[2].into(),
+        );
+        assert!((ev.norm() - x.features[3] as f64).abs() < 1e-3);
     }
 }
 
@@ -134,14 +138,14 @@ fn patient_stable_at_1ms_and_33ms_steps() {
         let mut sum = 0.0;
         let mut count = 0usize;
         for _ in 0..n {
-            let h = p.step(dt, [0.0; 3]);
+            let h = p.step(dt, V3::zeros());
             assert!(h.pos.iter().chain(&h.vel).all(|v| v.is_finite()));
             assert!(
                 h.pos.iter().all(|v| v.abs() < 200.0),
                 "left workspace: {:?}",
                 h.pos
             );
-            assert!(norm(h.vel) < 2000.0);
+            assert!(h.vel.norm() < 2000.0);
             if h.is_track {
                 sum += global_state(&c, h.pos, h.vel, true).e;
                 count += 1;
@@ -167,12 +171,17 @@ fn patient_step_sizes_with_equal_substeps_agree_exactly() {
     let mut b = Patient::new(subj, c, 9);
     for _ in 0..100 {
         for _ in 0..33 {
-            a.step(0.001, [0.1, 0.0, 0.0]);
+            a.step(0.001, V3::new(0.1, 0.0, 0.0));
         }
-        b.step(0.033, [0.1, 0.0, 0.0]);
+        b.step(0.033, V3::new(0.1, 0.0, 0.0));
     }
     let (ha, hb) = (a.sample(), b.sample());
-    assert!(dist(ha.pos, hb.pos) < 1e-6, "{:?} vs {:?}", ha.pos, hb.pos);
+    assert!(
+        ha.pos.metric_distance(&hb.pos) < 1e-6,
+        "{:?} vs {:?}",
+        ha.pos,
+        hb.pos
+    );
 }
 
 #[test]
@@ -182,8 +191,8 @@ fn external_force_moves_the_hand() {
     let mut a = Patient::new(subj.clone(), c.clone(), 1);
     let mut b = Patient::new(subj, c, 1);
     for _ in 0..500 {
-        a.step(0.001, [0.0; 3]);
-        b.step(0.001, [0.0, 0.0, 0.5]);
+        a.step(0.001, V3::zeros());
+        b.step(0.001, V3::new(0.0, 0.0, 0.5));
     }
     let dz = b.sample().pos[2] - a.sample().pos[2];
     // Static deflection 0.5 N * 1000 / (m w^2) is several mm for the presets.
@@ -208,9 +217,9 @@ fn an_action_tremor_calms_while_the_hand_rests_in_a_hesitation() {
         let mut p = Patient::new(subj, curve("circle"), 3);
         let (mut resting, mut moving) = (Vec::new(), Vec::new());
         for _ in 0..60_000 {
-            let h = p.step(0.001, [0.0; 3]);
+            let h = p.step(0.001, V3::zeros());
             if h.is_track {
-                let v = norm(h.vel);
+                let v = h.vel.norm();
                 if h.hesitating {
                     &mut resting
                 } else {

@@ -7,7 +7,7 @@
 //! rule. Pure: positions in, phase out.
 
 use iart_core::curves::Curve;
-use iart_core::vec3::{dist, is_finite, V3};
+use iart_core::V3;
 
 /// Default reach (mm): the Unity sample task's `reachMm`, and the simulated patient's own arrival radius.
 pub const DEFAULT_REACH_MM: f64 = 5.0;
@@ -38,7 +38,7 @@ impl TaskPhase {
             end,
             reach: reach_mm,
             tracking: true,
-            armed: dist(start, end) > 2.0 * reach_mm,
+            armed: start.metric_distance(&end) > 2.0 * reach_mm,
             laps: 0,
         }
     }
@@ -56,10 +56,10 @@ impl TaskPhase {
     /// Update with the cursor position (non-finite positions are ignored); returns [`Self::tracking`].
     /// At most one transition per call, as in the C# client.
     pub fn update(&mut self, cursor: V3) -> bool {
-        if !is_finite(cursor) {
+        if !cursor.iter().all(|c| c.is_finite()) {
             return self.tracking;
         }
-        let to_end = dist(cursor, self.end);
+        let to_end = cursor.metric_distance(&self.end);
         if self.tracking {
             if !self.armed && to_end > 2.0 * self.reach {
                 self.armed = true;
@@ -68,7 +68,7 @@ impl TaskPhase {
                 self.tracking = false;
                 self.laps += 1;
             }
-        } else if dist(cursor, self.start) <= self.reach {
+        } else if cursor.metric_distance(&self.start) <= self.reach {
             self.tracking = true;
             self.armed = to_end > 2.0 * self.reach;
         }
@@ -128,8 +128,8 @@ mod tests {
     fn nan_positions_are_ignored() {
         let c = curve("line");
         let mut p = TaskPhase::new(&c, 5.0);
-        assert!(p.update([f64::NAN, 0.0, 0.0]));
+        assert!(p.update(V3::new(f64::NAN, 0.0, 0.0)));
         p.update(c.end());
-        assert!(!p.update([f64::NAN; 3]));
+        assert!(!p.update(V3::repeat(f64::NAN)));
     }
 }

@@ -96,10 +96,10 @@ pub fn trajectory(curve: &Curve) -> Trajectory {
     let mut points: Vec<[f32; 3]> = pts
         .iter()
         .step_by(step)
-        .map(|p| p.map(|c| c as f32))
+        .map(|p| p.map(|c| c as f32).into())
         .collect();
     if !(pts.len() - 1).is_multiple_of(step) {
-        points.push(pts[pts.len() - 1].map(|c| c as f32));
+        points.push(pts[pts.len() - 1].map(|c| c as f32).into());
     }
     Trajectory {
         points,
@@ -237,7 +237,7 @@ pub async fn play(mut spec: PlaySpec<'_>) -> anyhow::Result<Played> {
                 };
                 out.device_states += 1;
                 let was = phase.tracking();
-                let tracking = phase.update(d.pos.map(f64::from));
+                let tracking = phase.update(d.pos.map(f64::from).into());
                 if tracking != was {
                     to_bridge!(Message::Assist(Assist { on: assist_on as u8, phase: tracking as u8 }), "ASSIST");
                     out.assists_sent += 1;
@@ -381,6 +381,7 @@ fn take_reply(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use iart_core::V3;
 
     #[test]
     fn forwardable_features() {
@@ -409,12 +410,12 @@ mod tests {
 
     #[test]
     fn trajectory_fits_a_frame_and_keeps_both_ends() {
-        let long = Curve::from_points(&[[0.0, 0.0, 0.0], [20_000.0, 0.0, 0.0]], 1.0).unwrap();
+        let long = Curve::from_points(&[V3::zeros(), V3::new(20_000.0, 0.0, 0.0)], 1.0).unwrap();
         let t = trajectory(&long);
         assert!(t.points.len() <= MAX_TRAJECTORY_POINTS);
         assert_eq!(t.points[0], [0.0, 0.0, 0.0]);
         assert_eq!(*t.points.last().unwrap(), [20_000.0, 0.0, 0.0]);
-        let short = Curve::from_points(&[[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]], 1.0).unwrap();
+        let short = Curve::from_points(&[V3::zeros(), V3::new(10.0, 0.0, 0.0)], 1.0).unwrap();
         assert_eq!(trajectory(&short).points.len(), short.points().len());
     }
 }

@@ -5,6 +5,7 @@
 
 use std::path::Path;
 
+use iart_core::V3;
 use plotters::prelude::*;
 
 use super::summary::Sample;
@@ -83,7 +84,7 @@ fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
 /// Draws the path of `samples` over `reference` (mm) to a 1400×700 PNG at `path`; `title` goes on top.
 pub fn write_path_png(
     path: &Path,
-    reference: &[[f64; 3]],
+    reference: &[V3],
     samples: &[Sample],
     title: &str,
 ) -> anyhow::Result<()> {
@@ -98,7 +99,7 @@ pub fn write_path_png(
 
 fn draw(
     out: &Path,
-    reference: &[[f64; 3]],
+    reference: &[V3],
     samples: &[Sample],
     title: &str,
     text: bool,
@@ -113,7 +114,10 @@ fn draw(
         root
     };
     let panels = root.split_evenly((1, 2));
-    let pos: Vec<[f64; 3]> = samples.iter().map(|s| s.row.pos.map(f64::from)).collect();
+    let pos: Vec<V3> = samples
+        .iter()
+        .map(|s| V3::from(s.row.pos.map(f64::from)))
+        .collect();
     let kinds: Vec<Kind> = samples.iter().map(Kind::of).collect();
     for (panel, (axis, name)) in panels.iter().zip([(1usize, "y"), (2usize, "z")]) {
         let all = || reference.iter().chain(pos.iter());
@@ -231,13 +235,13 @@ mod tests {
     #[test]
     fn draws_with_and_without_text() {
         let dir = tempfile::tempdir().unwrap();
-        let reference: Vec<[f64; 3]> = (0..60)
+        let reference: Vec<V3> = (0..60)
             .map(|k| {
-                [
+                V3::new(
                     40.0 * (k as f64 * 0.1).cos(),
                     40.0 * (k as f64 * 0.1).sin(),
                     0.0,
-                ]
+                )
             })
             .collect();
         let samples: Vec<Sample> = (0..60)

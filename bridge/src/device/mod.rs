@@ -8,7 +8,7 @@ pub mod openhaptics;
 pub mod sim;
 
 use iart_core::curves::Curve;
-use iart_core::vec3::V3;
+use iart_core::V3;
 
 /// One reading of the device, in the device frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,7 +115,7 @@ pub trait HapticDevice {
 
     /// Command zero force.
     fn zero_force(&mut self) -> Result<(), DeviceError> {
-        self.command([0.0; 3])
+        self.command(V3::zeros())
     }
 
     /// The reference curve changed (a new TRAJECTORY). Real devices ignore it; the simulated patient
@@ -165,7 +165,7 @@ mod tests {
 
     fn frames(mut dev: impl HapticDevice, n: usize) -> DeviceSample {
         for _ in 0..n {
-            dev.command([0.0, 0.0, 0.3]).unwrap();
+            dev.command(V3::new(0.0, 0.0, 0.3)).unwrap();
         }
         dev.read().unwrap()
     }

@@ -17,7 +17,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use iart_core::vec3::V3;
+use iart_core::V3;
 use libloading::Library;
 
 use super::{DeviceError, DeviceInfo, DeviceSample, Flow, HapticDevice};
@@ -329,7 +329,7 @@ impl HdApi {
         let mut v = [f64::NAN; 3];
         // SAFETY: the parameters read here are 3 doubles; `v` has room for them.
         unsafe { (self.get_doublev)(pname, v.as_mut_ptr()) };
-        v
+        V3::from(v)
     }
 
     fn get1(&self, pname: HDenum) -> f64 {
@@ -391,8 +391,9 @@ impl HapticDevice for HdFrame<'_> {
     }
 
     fn command(&mut self, force: V3) -> Result<(), DeviceError> {
-        let f = if force.iter().all(|x| x.is_finite()) {
-            force
+        // The C API takes a plain array of 3 doubles.
+        let f: [f64; 3] = if force.iter().all(|x| x.is_finite()) {
+            force.into()
         } else {
             [0.0; 3]
         };

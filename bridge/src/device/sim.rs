@@ -6,7 +6,7 @@
 
 use iart_core::curves::Curve;
 use iart_core::sim::patient::{HandSample, Patient, Subject};
-use iart_core::vec3::{add, scale, sub, V3};
+use iart_core::V3;
 
 use super::{DeviceError, DeviceInfo, DeviceSample, HapticDevice};
 use crate::control::{TOUCH_CONTINUOUS_FORCE_N, TOUCH_PEAK_FORCE_N};
@@ -85,7 +85,7 @@ impl SimDevice {
             pos: hand.pos,
             vel: hand.vel,
             hand,
-            applied: [0.0; 3],
+            applied: V3::zeros(),
         }
     }
 
@@ -126,21 +126,19 @@ impl HapticDevice for SimDevice {
         let force = if force.iter().all(|f| f.is_finite()) {
             force
         } else {
-            [0.0; 3]
+            V3::zeros()
         };
         self.applied = force;
         let h = self.cfg.period_s / SUBSTEPS as f64;
         for _ in 0..SUBSTEPS {
             // Grip force on the stylus (N): spring and damper to the hand.
-            let grip = add(
-                scale(sub(self.hand.pos, self.pos), GRIP_N_PER_MM),
-                scale(sub(self.hand.vel, self.vel), GRIP_DAMPING_N_S_PER_MM),
-            );
+            let grip = (self.hand.pos - self.pos) * GRIP_N_PER_MM
+                + (self.hand.vel - self.vel) * GRIP_DAMPING_N_S_PER_MM;
             // N / kg = m/s² = 1000 mm/s². Semi-implicit Euler.
-            let acc = scale(add(force, grip), 1000.0 / STYLUS_MASS_KG);
-            self.vel = add(self.vel, scale(acc, h));
-            self.pos = add(self.pos, scale(self.vel, h));
-            self.hand = self.patient.step(h, scale(grip, -1.0));
+            let acc = (force + grip) * (1000.0 / STYLUS_MASS_KG);
+            self.vel += acc * h;
+            self.pos += self.vel * h;
+            self.hand = self.patient.step(h, -grip);
         }
         Ok(())
     }
@@ -158,7 +156,6 @@ impl HapticDevice for SimDevice {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use iart_core::vec3::{dist, norm};
 
     fn dev(follow: bool) -> SimDevice {
         let mut cfg = SimConfig::preset(5, "circle", 7).unwrap();
@@ -171,14 +168,14 @@ mod tests {
         let mut d = dev(true);
         let mut worst: f64 = 0.0;
         for _ in 0..3000 {
-            d.command([0.0; 3]).unwrap();
+            d.command(V3::zeros()).unwrap();
             let s = d.read().unwrap();
-            worst = worst.max(dist(s.pos, d.hand().pos));
+            worst = worst.max(s.pos.metric_distance(&d.hand().pos));
         }
         // The hand moves along the circle at ~30 mm/s; the grip keeps the stylus within a fraction of a mm.
         assert!(worst < 1.0, "stylus lagged the hand by {worst} mm");
         assert!(
-            norm(d.read().unwrap().vel) > 1.0,
+            d.read().unwrap().vel.norm() > 1.0,
             "the patient should be moving"
         );
     }
@@ -188,8 +185,8 @@ mod tests {
         let mut a = dev(true);
         let mut b = dev(true);
         for _ in 0..2000 {
-            a.command([0.0; 3]).unwrap();
-            b.command([0.0, 0.0, 0.5]).unwrap();
+            a.command(V3::zeros()).unwrap();
+            b.command(V3::new(0.0, 0.0, 0.5)).unwrap();
         }
         let dz = b.read().unwrap().pos[2] - a.read().unwrap().pos[2];
         // Same seed and curve, so the only difference is the force: 0.5 N against the hand's spring
@@ -201,8 +198,8 @@ mod tests {
     #[test]
     fn non_finite_force_is_ignored() {
         let mut d = dev(true);
-        d.command([f64::NAN, 0.0, 0.0]).unwrap();
-        assert_eq!(d.applied_force(), [0.0; 3]);
+        d.command(V3::new(f64::NAN, 0.0, 0.0)).unwrap();
+        assert_eq!(d.applied_force(), V3::zeros());
         assert!(d.read().unwrap().pos.iter().all(|p| p.is_finite()));
     }
 

@@ -562,7 +562,6 @@ mod tests {
     use crate::curves::parse_params;
     use crate::features::{radius_of_curvature, DEFAULT_RC_H_MM};
     use crate::sim::world::{SimSample, World, WorldConfig};
-    use crate::vec3::dist;
 
     const DT: f64 = 1.0 / 30.0;
 
@@ -620,7 +619,7 @@ mod tests {
                 let d = (j - i) as f64 * sp;
                 let along = if c.is_closed() { d.min(len - d) } else { d };
                 if along >= apart {
-                    best = best.min(dist(pts[i], pts[j]));
+                    best = best.min(pts[i].metric_distance(&pts[j]));
                 }
             }
         }

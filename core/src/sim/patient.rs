@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::Phase;
 use crate::curves::Curve;
-use crate::vec3::{add, dist, dot, lerp, norm, scale, sub, V3};
+use crate::V3;
 
 /// Largest internal integration step (s); `step` splits longer steps.
 pub const MAX_SUBSTEP_S: f64 = 0.001;
@@ -166,7 +166,7 @@ impl Drift {
         } else {
             1.0
         };
-        scale(self.dir, self.amp_mm * env)
+        self.dir * (self.amp_mm * env)
     }
 }
 
@@ -280,7 +280,7 @@ impl Patient {
             noise_rng,
             t: 0.0,
             pos: start,
-            vel: [0.0; 3],
+            vel: V3::zeros(),
             phase: Phase::Tracking,
             trial: 0,
             target_s: 0.0,
@@ -289,7 +289,7 @@ impl Patient {
             ret_progress: 0.0,
             ret_wait: 0.0,
             rest: 0.0,
-            noise: [0.0; 3],
+            noise: V3::zeros(),
             drift: None,
             next_drift,
             hesitation_until: None,
@@ -345,7 +345,7 @@ impl Patient {
             let force = if external_force_n.iter().all(|f| f.is_finite()) {
                 external_force_n
             } else {
-                [0.0; 3]
+                V3::zeros()
             };
             let n = (dt / MAX_SUBSTEP_S - 1e-9).ceil().max(1.0) as usize;
             let h = dt / n as f64;
@@ -365,13 +365,13 @@ impl Patient {
         match self.phase {
             Phase::Tracking => self.curve.point_at(self.ref_s()),
             Phase::Returning => {
-                let d = dist(self.ret_from, self.curve.start());
+                let d = self.ret_from.metric_distance(&self.curve.start());
                 let u = if d > 0.0 {
                     (self.ret_progress / d).min(1.0)
                 } else {
                     1.0
                 };
-                lerp(self.ret_from, self.curve.start(), u)
+                self.ret_from + (self.curve.start() - self.ret_from) * u
             }
         }
     }
@@ -391,17 +391,17 @@ impl Patient {
         while t >= self.next_drift {
             if self.phase.is_tracking() && self.drift.is_none() {
                 let tangent = self.curve.tangent_at(self.ref_s());
-                let mut dir = [0.0; 3];
+                let mut dir = V3::zeros();
                 for _ in 0..8 {
-                    let g: V3 = [
+                    let g = V3::new(
                         StandardNormal.sample(&mut self.events),
                         StandardNormal.sample(&mut self.events),
                         StandardNormal.sample(&mut self.events),
-                    ];
-                    let perp = sub(g, scale(tangent, dot(g, tangent)));
-                    let l = norm(perp);
+                    );
+                    let perp = g - tangent * g.dot(&tangent);
+                    let l = perp.norm();
                     if l > 1e-3 {
-                        dir = scale(perp, 1.0 / l);
+                        dir = perp * (1.0 / l);
                         break;
                     }
                 }
@@ -436,7 +436,7 @@ impl Patient {
     fn substep(&mut self, h: f64, force: V3) {
         self.t += h;
         self.update_events();
-        if norm(force) > GUIDED_FORCE_N {
+        if force.norm() > GUIDED_FORCE_N {
             if let Some(d) = self.drift.as_mut() {
                 d.amp_mm *= (-h / self.subject.guided_recovery_s.max(1e-3)).exp();
             }
@@ -449,7 +449,9 @@ impl Patient {
                 }
                 if self.ref_s() >= len {
                     self.end_hold += h;
-                    if dist(self.pos, self.curve.end()) < ARRIVE_MM || self.end_hold > END_HOLD_S {
+                    if self.pos.metric_distance(&self.curve.end()) < ARRIVE_MM
+                        || self.end_hold > END_HOLD_S
+                    {
                         self.phase = Phase::Returning;
                         self.ret_from = self.pos;
                         self.ret_progress = 0.0;
@@ -461,11 +463,11 @@ impl Patient {
                 }
             }
             Phase::Returning => {
-                let d = dist(self.ret_from, self.curve.start());
+                let d = self.ret_from.metric_distance(&self.curve.start());
                 self.ret_progress += self.subject.return_pace_mm_s * h;
                 if self.ret_progress >= d {
                     self.ret_wait += h;
-                    if dist(self.pos, self.curve.start()) < ARRIVE_MM
+                    if self.pos.metric_distance(&self.curve.start()) < ARRIVE_MM
                         || self.ret_wait > RETURN_TIMEOUT_S
                     {
                         self.rest += h;
@@ -493,22 +495,16 @@ impl Patient {
             let z: f64 = StandardNormal.sample(&mut self.noise_rng);
             self.noise[c] = a * self.noise[c] + b * z;
         }
-        let mut reference = add(self.reference_clean(), self.noise);
+        let mut reference = self.reference_clean() + self.noise;
         if let Some(d) = self.drift {
-            reference = add(reference, d.offset(self.t));
+            reference += d.offset(self.t);
         }
         let w = self.subject.omega_rad_s;
         let zeta = self.subject.zeta;
         let per_n = 1000.0 / self.subject.mass_kg.max(1e-3);
-        let acc = add(
-            sub(
-                scale(sub(reference, self.pos), w * w),
-                scale(self.vel, 2.0 * zeta * w),
-            ),
-            scale(force, per_n),
-        );
+        let acc = (reference - self.pos) * (w * w) - self.vel * (2.0 * zeta * w) + force * per_n;
         // Semi-implicit Euler: stable for the stiffness and damping here at h <= 1 ms.
-        self.vel = add(self.vel, scale(acc, h));
-        self.pos = add(self.pos, scale(self.vel, h));
+        self.vel += acc * h;
+        self.pos += self.vel * h;
     }
 }

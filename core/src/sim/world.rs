@@ -9,7 +9,7 @@ use crate::curves::Curve;
 use crate::features::{Tracker, TrackerConfig};
 use crate::sim::patient::{Patient, Subject};
 use crate::sim::therapist::Therapist;
-use crate::vec3::V3;
+use crate::V3;
 
 /// What went wrong setting up a simulation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -224,7 +224,7 @@ impl World {
             seq: self.seq,
             t,
             features: state.to_f32(),
-            pos: hand.pos.map(|v| v as f32),
+            pos: hand.pos.map(|v| v as f32).into(),
             label_on,
             assist,
             trial: hand.trial,
@@ -256,13 +256,13 @@ impl World {
                 );
                 self.cfg.er.force(hand.pos, hand.vel, &target)
             } else {
-                [0.0; 3]
+                V3::zeros()
             };
             let force = match &self.cfg.limits {
                 Some(lim) => self.shaper.step(raw, assist, h, lim),
                 None => raw,
             };
-            self.max_force_n = self.max_force_n.max(crate::vec3::norm(force));
+            self.max_force_n = self.max_force_n.max(force.norm());
             self.patient.step(h, force);
         }
         self.seq += 1;
