@@ -2,8 +2,10 @@
 # C# client tests: compiles unity_client/Runtime/Core + unity_client/Tests with Mono's mcs (the same files
 # Unity compiles), starts a real `iart serve` (temp models dir with a model, temp data dir), two more with TLS
 # (throwaway certificates made with openssl; one of them mutual TLS) and a real `iart-bridge --device sim` on
-# free ports, and runs the NUnit tests headless with nunit-console.
-# Installs mono-mcs / nunit-console / openssl with apt when missing. The servers are always killed at exit.
+# free ports, plus two plaintext nodes (own data dirs, the same models dir) behind HAProxy in TCP mode, and
+# runs the NUnit tests headless with nunit-console.
+# Installs mono-mcs / nunit-console / openssl / haproxy with apt when missing. The servers are always killed at
+# exit.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
@@ -28,6 +30,16 @@ if ! command -v mcs >/dev/null || ! command -v nunit-console >/dev/null || [ -z 
   apt-get install -y $APT_PKGS || { apt-get update && apt-get install -y $APT_PKGS; } \
     || die "could not install $APT_PKGS with apt-get (are you root?)"
 fi
+# HAProxy, for the two-node deployment (Debian puts it in /usr/sbin, not always on a user's PATH).
+haproxy_bin() { command -v haproxy 2>/dev/null || { [ -x /usr/sbin/haproxy ] && echo /usr/sbin/haproxy; }; }
+if [ -z "$(haproxy_bin)" ]; then
+  say "installing haproxy"
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get install -y haproxy || { apt-get update && apt-get install -y haproxy; } \
+    || die "could not install haproxy with apt-get (are you root?)"
+fi
+HAPROXY_BIN=$(haproxy_bin)
+[ -n "$HAPROXY_BIN" ] || die "haproxy not found after installing it"
 NUNIT_DLL=$(nunit_dll)
 [ -n "$NUNIT_DLL" ] && [ -f "$NUNIT_DLL" ] || die "nunit.framework.dll not found (dpkg -L libnunit-framework*)"
 
@@ -76,7 +88,13 @@ cleanup() {
     kill -CONT "$pid" 2>/dev/null || true
     kill "$pid" 2>/dev/null || true
   done
-  for pid in "${PIDS[@]}"; do wait "$pid" 2>/dev/null || true; done
+  # A disowned peer (the nodes) cannot be waited for: poll until it is gone (10 s, then SIGKILL).
+  local i
+  for pid in "${PIDS[@]}"; do
+    wait "$pid" 2>/dev/null && continue
+    for i in $(seq 1 200); do kill -0 "$pid" 2>/dev/null || break; sleep 0.05; done
+    kill -KILL "$pid" 2>/dev/null || true
+  done
   if [ "$rc" -ne 0 ]; then
     for f in "$TMP"/*.log; do [ -f "$f" ] && { echo "---- $f (last 40 lines)"; tail -n 40 "$f"; }; done
   fi
@@ -208,6 +226,59 @@ PIDS+=($!)
 wait_port "$BRIDGE_PORT" "${PIDS[-1]}" "iart-bridge"
 say "iart serve on 127.0.0.1:$SERVER_PORT (TLS :$TLS_PORT, mutual TLS :$MTLS_PORT), iart-bridge on 127.0.0.1:$BRIDGE_PORT"
 
+# ---- two nodes behind HAProxy (issue 14) ---------------------------------------------------------------------
+# Two plaintext `iart serve` sharing the models dir, each with its own data dir, and HAProxy in TCP mode in
+# front of them with the config of tests/server/two_nodes.rs. A test kills a node (its PID is exported) and
+# restarts it on the same port and data dir (the restart marks the killed recording "crashed").
+used_port() { # port: taken by a peer started above?
+  local p
+  for p in "$SERVER_PORT" "$TLS_PORT" "$MTLS_PORT" "$BRIDGE_PORT" "${NODE_PORTS[@]}"; do [ "$1" = "$p" ] && return 0; done
+  return 1
+}
+NODE_PORTS=()
+NODE_PIDS=()
+for i in 0 1; do
+  port=$(free_port)
+  while used_port "$port"; do port=$(free_port); done
+  mkdir -p "$TMP/data-node$i"
+  RUST_LOG=${RUST_LOG:-warn} "$IART_BIN" serve --addr "127.0.0.1:$port" --models "$TMP/models" --data "$TMP/data-node$i" \
+    >"$TMP/serve-node$i.log" 2>&1 &
+  PIDS+=($!)
+  NODE_PORTS+=("$port")
+  NODE_PIDS+=($!)
+  disown "$!" # the test SIGKILLs a node: no "Killed" job report from bash for it
+  wait_port "$port" "$!" "iart serve (node $i)"
+done
+BALANCER_PORT=$(free_port)
+while used_port "$BALANCER_PORT"; do BALANCER_PORT=$(free_port); done
+cat >"$TMP/haproxy.cfg" <<CFG
+global
+  maxconn 1000
+  log stderr format raw local0 info
+defaults
+  mode tcp
+  log global
+  option tcplog
+  timeout connect 500ms
+  timeout client 30s
+  timeout server 30s
+  retries 3
+  option redispatch
+frontend assist
+  bind 127.0.0.1:$BALANCER_PORT
+  default_backend nodes
+backend nodes
+  balance leastconn
+  server node0 127.0.0.1:${NODE_PORTS[0]} check inter 200ms fall 2 rise 2
+  server node1 127.0.0.1:${NODE_PORTS[1]} check inter 200ms fall 2 rise 2
+CFG
+"$HAPROXY_BIN" -c -f "$TMP/haproxy.cfg" >"$TMP/haproxy-check.txt" 2>&1 \
+  || die "haproxy rejects $TMP/haproxy.cfg: $(cat "$TMP/haproxy-check.txt")"
+"$HAPROXY_BIN" -db -f "$TMP/haproxy.cfg" >"$TMP/haproxy.log" 2>&1 &
+PIDS+=($!)
+wait_port "$BALANCER_PORT" "$!" "haproxy"
+say "haproxy on 127.0.0.1:$BALANCER_PORT -> nodes 127.0.0.1:${NODE_PORTS[0]} (pid ${NODE_PIDS[0]}), 127.0.0.1:${NODE_PORTS[1]} (pid ${NODE_PIDS[1]})"
+
 export IART_SERVER_ADDR=127.0.0.1:$SERVER_PORT
 export IART_BRIDGE_ADDR=127.0.0.1:$BRIDGE_PORT
 export IART_BIN IART_BRIDGE_BIN IART_BRIDGE_ARGS
@@ -215,6 +286,11 @@ export IART_MODELS_DIR=$TMP/models
 export IART_TEST_WINDOW=$TEST_WINDOW
 export IART_DATA_DIR=$TMP/data
 export IART_VECTORS_DIR=$ROOT/protocol/vectors
+export IART_BALANCER_ADDR=127.0.0.1:$BALANCER_PORT
+export IART_NODE0_ADDR=127.0.0.1:${NODE_PORTS[0]} IART_NODE1_ADDR=127.0.0.1:${NODE_PORTS[1]}
+export IART_NODE0_PID=${NODE_PIDS[0]} IART_NODE1_PID=${NODE_PIDS[1]}
+export IART_NODE0_DATA_DIR=$TMP/data-node0 IART_NODE1_DATA_DIR=$TMP/data-node1
+export IART_TEST_LOG_DIR=$TMP # a test's own peers log here too, so the failure dump shows them
 export IART_TLS_SERVER_ADDR=127.0.0.1:$TLS_PORT
 export IART_MTLS_SERVER_ADDR=127.0.0.1:$MTLS_PORT
 export IART_TLS_CA=$TLS/ca.pem

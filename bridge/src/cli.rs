@@ -128,6 +128,28 @@ pub struct Settings {
     pub stats: Option<Duration>,
 }
 
+/// A shared secret for `iart-bridge` and `iart serve`: the first line of `--token-file` when given (an
+/// empty line is an error naming the file), else the environment variable's value, else `None`.
+pub fn read_secret(
+    file: Option<&std::path::Path>,
+    env_value: Option<String>,
+) -> anyhow::Result<Option<String>> {
+    match file {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("--token-file {}", path.display()))?;
+            let secret = parse_secret(&text).with_context(|| {
+                format!(
+                    "--token-file {}: line 1 is empty (expected the shared secret)",
+                    path.display()
+                )
+            })?;
+            Ok(Some(secret))
+        }
+        None => Ok(env_value.and_then(|t| parse_secret(&t))),
+    }
+}
+
 /// The environment variable holding the bridge's secret when no `--token-file` is given.
 pub const TOKEN_ENV: &str = "IART_BRIDGE_TOKEN";
 
@@ -163,19 +185,7 @@ impl Args {
         &self,
         env: impl Fn(&str) -> Option<String>,
     ) -> anyhow::Result<Settings> {
-        let token = match &self.token_file {
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("--token-file {}", path.display()))?;
-                Some(parse_secret(&text).with_context(|| {
-                    format!(
-                        "--token-file {}: line 1 is empty (expected the shared secret)",
-                        path.display()
-                    )
-                })?)
-            }
-            None => env(TOKEN_ENV).and_then(|t| parse_secret(&t)),
-        };
+        let token = read_secret(self.token_file.as_deref(), env(TOKEN_ENV))?;
         let servo = ServoConfig {
             kp: self.kp,
             kd: self.kd,

@@ -8,7 +8,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Args;
 
-use iart_core::auth::parse_secret;
+use iart_bridge::cli::read_secret;
 use iart_model::Backend;
 use iart_server::tls::{ServerTls, TlsFiles};
 use iart_server::{run, ServerConfig};
@@ -116,19 +116,7 @@ impl ServeArgs {
         &self,
         env: impl Fn(&str) -> Option<String>,
     ) -> anyhow::Result<ServerConfig> {
-        let token = match &self.token_file {
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("--token-file {}", path.display()))?;
-                Some(parse_secret(&text).with_context(|| {
-                    format!(
-                        "--token-file {}: line 1 is empty (expected the shared secret)",
-                        path.display()
-                    )
-                })?)
-            }
-            None => env(TOKEN_ENV).and_then(|t| parse_secret(&t)),
-        };
+        let token = read_secret(self.token_file.as_deref(), env(TOKEN_ENV))?;
         let tls = match (&self.tls_cert, &self.tls_key) {
             (Some(cert), Some(key)) => Some(
                 ServerTls::from_files(&TlsFiles {
@@ -197,17 +185,20 @@ pub const TOKEN_ENV: &str = "IART_TOKEN";
 #[cfg(test)]
 mod tests {
     use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct P {
+        #[command(flatten)]
+        a: ServeArgs,
+    }
+
+    fn parse(argv: &[&str]) -> Result<P, clap::Error> {
+        P::try_parse_from(std::iter::once("serve").chain(argv.iter().copied()))
+    }
 
     #[test]
     fn the_token_comes_from_a_file_or_the_environment_never_from_argv() {
-        use clap::Parser;
-        #[derive(Parser)]
-        struct P {
-            #[command(flatten)]
-            a: ServeArgs,
-        }
-        let parse =
-            |argv: &[&str]| P::try_parse_from(std::iter::once("serve").chain(argv.iter().copied()));
         assert!(parse(&["--token", "s3cret"]).is_err(), "no secret on argv");
         let dir = tempfile::tempdir().unwrap();
         let f = dir.path().join("token");
@@ -237,14 +228,6 @@ mod tests {
 
     #[test]
     fn tls_flags_come_in_pairs_and_a_file_that_is_not_pem_is_named() {
-        use clap::Parser;
-        #[derive(Parser)]
-        struct P {
-            #[command(flatten)]
-            a: ServeArgs,
-        }
-        let parse =
-            |argv: &[&str]| P::try_parse_from(std::iter::once("serve").chain(argv.iter().copied()));
         assert!(
             parse(&["--tls-cert", "c.pem"]).is_err(),
             "a cert needs its key"
