@@ -5,13 +5,13 @@
 #
 # 1. Simulates one demonstration per preset subject (1..9) with the `history` therapist on the training
 #    curves helix, figure8, trefoil, circle, spiral (in rotation), DEMO_SECONDS each, seed 100 + subject.
-# 2. Simulates the domain-randomised world's demonstrations for seeds 101-104 (five therapist families
-#    each, 120 s; `iart experiment generalise --seeds 101,102,103,104`, whose evaluation seeds are 1-5),
-#    so the default model stands for many therapists, not one.
+# 2. Simulates the domain-randomised world's demonstrations for FAMILY_SEEDS (101-112: five therapist
+#    families each, 120 s; `iart experiment generalise --seeds ...`, whose evaluation seeds are 1-5, and
+#    whose selection seeds are 11-13), so the default model stands for many therapists, not one.
 # 3. Trains with `iart train`'s default (the generalise preset: a committee of five 16-unit LSTMs on
 #    e, v, is_track, one per fold of the demonstrations' trials, early-stopped on held-out trials and
 #    folded into one graph), seed 42, into models/default.onnx (+ models/default.loss.png).
-# 3b. DAgger rounds (ROUNDS, default 2): the model decides in closed loop for each development subject
+# 3b. DAgger rounds (ROUNDS, default 3): the model decides in closed loop for each development subject
 #    (`iart simulate --model`, seed 300 + 10 round + subject, the history and too-often therapists in
 #    shadow), the rollouts join the training data and the model is trained again.
 # 4. Simulates held-out recordings on curves never trained on (sinusoid, square, zigzag, line; seed
@@ -19,7 +19,8 @@
 #    writing OUT_DIR/eval.txt, OUT_DIR/eval.json and OUT_DIR/eval.png (the first two also copied to
 #    models/default.eval.txt and models/default.eval.json).
 #
-# Environment: DEMO_SECONDS (60), TEST_SECONDS (60), ROUNDS (2), THREADS (all cores),
+# Environment: DEMO_SECONDS (60), TEST_SECONDS (60), ROUNDS (3), THREADS (all cores),
+# FAMILY_SEEDS (101,102,...,112),
 # IART (binary; default: built here with `cargo build --release`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,7 +28,8 @@ cd "$(dirname "$0")/.."
 OUT=${1:-target/default-model}
 DEMO_SECONDS=${DEMO_SECONDS:-60}
 TEST_SECONDS=${TEST_SECONDS:-60}
-ROUNDS=${ROUNDS:-2}
+ROUNDS=${ROUNDS:-3}
+FAMILY_SEEDS=${FAMILY_SEEDS:-101,102,103,104,105,106,107,108,109,110,111,112}
 TRAIN_CURVES=(helix figure8 trefoil circle spiral)
 TEST_CURVES=(sinusoid square zigzag line)
 
@@ -57,7 +59,7 @@ for s in 1 2 3 4 5 6 7 8 9; do
 done
 
 rm -rf "$OUT/families"
-"$IART" experiment generalise --seeds 101,102,103,104 --out "$OUT/families" --no-plots "${THREAD_FLAG[@]}" \
+"$IART" experiment generalise --seeds "$FAMILY_SEEDS" --out "$OUT/families" --no-plots "${THREAD_FLAG[@]}" \
   > "$OUT/families.txt"
 train+=("$OUT"/families/*/demo.csv)
 
