@@ -405,8 +405,8 @@ namespace Iart.Client.Core
                     {
                         if (ClosedCleanly) return;
                         throw new PeerClosedException(string.Format("the {0} at {1}:{2} closed the connection{3}", peerName, Host, Port,
-                            welcomed ? "" : tls == null ? " before answering the hello (a server with --tls-cert closes " +
-                            "plaintext clients: turn TLS on)" : " before answering the hello"));
+                            welcomed ? "" : tls == null ? " before answering the hello (if the server runs with --tls-cert, " +
+                            "turn TLS on; behind a balancer, no node may be up)" : " before answering the hello"));
                     }
                     lastRecvMs = NowMs;
                     if (first != null && firstN < first.Length)
