@@ -12,11 +12,12 @@ use iart_core::auth::token_matches;
 use iart_protocol::{
     ByeAck, ErrorCode, ErrorMsg, Hello, IartCodec, Message, ProtocolError, State, Welcome, VERSION,
 };
-use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::broadcast;
 use tokio::time::{self, Duration, MissedTickBehavior};
 use tokio_util::codec::Framed;
+use tokio_util::either::Either;
 use tracing::{debug, info, warn};
 
 use super::models::ModelHandle;
@@ -33,18 +34,21 @@ const LINGER: Duration = Duration::from_millis(500);
 /// handshake too).
 pub(crate) const REFUSAL_SEND: Duration = Duration::from_secs(1);
 
-/// A connection's byte stream: plain TCP or TLS over it.
-pub(crate) trait Io: AsyncRead + AsyncWrite + Unpin + Send + 'static {}
-impl<T: AsyncRead + AsyncWrite + Unpin + Send + 'static> Io for T {}
+/// A connection's byte stream: plain TCP, or TLS over it.
+pub(crate) type Stream = Either<TcpStream, tokio_rustls::server::TlsStream<TcpStream>>;
 
-/// Runs the TLS handshake on an accepted socket, given up at `deadline`.
-pub(crate) async fn handshake(
-    tls: &crate::tls::ServerTls,
+/// The accepted socket as the connection's stream: as it is without TLS, else after the TLS handshake,
+/// which is given up at `deadline`.
+pub(crate) async fn open_stream(
+    tls: Option<&crate::tls::ServerTls>,
     socket: TcpStream,
     deadline: time::Instant,
-) -> std::io::Result<tokio_rustls::server::TlsStream<TcpStream>> {
+) -> std::io::Result<Stream> {
+    let Some(tls) = tls else {
+        return Ok(Either::Left(socket));
+    };
     match time::timeout_at(deadline, tls.acceptor.accept(socket)).await {
-        Ok(r) => r,
+        Ok(r) => r.map(Either::Right),
         Err(_) => Err(std::io::Error::new(
             std::io::ErrorKind::TimedOut,
             "the peer did not finish the handshake before the HELLO deadline",
@@ -64,8 +68,8 @@ enum SendStop {
 
 /// Sends `msg` unless the peer takes longer than `limit` to accept it, or the server shuts down first: a
 /// peer that stops reading cannot hold its connection, its session slot or a shutdown.
-async fn send_bounded<S: Io>(
-    framed: &mut Framed<S, IartCodec>,
+async fn send_bounded(
+    framed: &mut Framed<Stream, IartCodec>,
     msg: Message,
     limit: Duration,
     shutdown: &mut broadcast::Receiver<()>,
@@ -110,7 +114,7 @@ struct Active {
 }
 
 /// Sends fatal ERROR 7 to a connection beyond the session limit and closes it.
-pub(crate) async fn refuse_busy<S: Io>(socket: S, max: usize) {
+pub(crate) async fn refuse_busy(socket: Stream, max: usize) {
     let mut framed = Framed::new(socket, IartCodec::new());
     let msg = ErrorMsg::new(
         ErrorCode::Busy,
@@ -124,7 +128,7 @@ pub(crate) async fn refuse_busy<S: Io>(socket: S, max: usize) {
 
 /// Half-closes the socket and, when `drain`, discards input until the peer closes or [`LINGER`] passes,
 /// so the peer reads our last frame rather than a reset.
-async fn linger_close<S: Io>(framed: Framed<S, IartCodec>, drain: bool) {
+async fn linger_close(framed: Framed<Stream, IartCodec>, drain: bool) {
     let mut stream = framed.into_inner();
     let _ = stream.shutdown().await;
     if drain {
@@ -141,8 +145,8 @@ async fn linger_close<S: Io>(framed: Framed<S, IartCodec>, drain: bool) {
 }
 
 /// Serves one connection to the end.
-pub(crate) async fn serve<S: Io>(
-    socket: S,
+pub(crate) async fn serve(
+    socket: Stream,
     peer: SocketAddr,
     accepted: time::Instant,
     shared: Arc<Shared>,
@@ -346,8 +350,8 @@ pub(crate) async fn serve<S: Io>(
 
 /// Sends a fatal ERROR (given up after `limit` if the peer does not read); the caller then ends the
 /// connection.
-async fn fatal<S: Io>(
-    framed: &mut Framed<S, IartCodec>,
+async fn fatal(
+    framed: &mut Framed<Stream, IartCodec>,
     limit: Duration,
     code: ErrorCode,
     seq: u32,

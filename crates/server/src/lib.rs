@@ -308,20 +308,16 @@ impl Listener {
             match self.limit.clone().try_acquire_owned() {
                 Ok(permit) => {
                     tokio::spawn(async move {
-                        match shared.config.tls.clone() {
-                            None => handler::serve(socket, peer, accepted, shared, shutdown).await,
-                            Some(tls) => {
-                                // The handshake counts against the HELLO deadline: a peer that stalls
-                                // in it holds its slot no longer than one that never sends HELLO.
-                                let deadline = accepted + shared.config.hello_timeout;
-                                match handler::handshake(&tls, socket, deadline).await {
-                                    Ok(stream) => {
-                                        handler::serve(stream, peer, accepted, shared, shutdown)
-                                            .await
-                                    }
-                                    Err(e) => warn!(%peer, "TLS handshake failed: {e}"),
-                                }
+                        // The handshake counts against the HELLO deadline: a peer that stalls in it
+                        // holds its slot no longer than one that never sends HELLO.
+                        let deadline = accepted + shared.config.hello_timeout;
+                        match handler::open_stream(shared.config.tls.as_ref(), socket, deadline)
+                            .await
+                        {
+                            Ok(stream) => {
+                                handler::serve(stream, peer, accepted, shared, shutdown).await
                             }
+                            Err(e) => warn!(%peer, "TLS handshake failed: {e}"),
                         }
                         drop(permit);
                         drop(done);
@@ -330,17 +326,11 @@ impl Listener {
                 Err(_) => {
                     let max = self.shared.config.max_sessions;
                     warn!(%peer, max, "session limit reached; refusing connection with ERROR 7");
-                    let tls = self.shared.config.tls.clone();
                     tokio::spawn(async move {
-                        match tls {
-                            None => handler::refuse_busy(socket, max).await,
-                            Some(tls) => {
-                                let deadline = accepted + handler::REFUSAL_SEND;
-                                if let Ok(stream) = handler::handshake(&tls, socket, deadline).await
-                                {
-                                    handler::refuse_busy(stream, max).await;
-                                }
-                            }
+                        let deadline = accepted + handler::REFUSAL_SEND;
+                        let tls = shared.config.tls.as_ref();
+                        if let Ok(stream) = handler::open_stream(tls, socket, deadline).await {
+                            handler::refuse_busy(stream, max).await;
                         }
                         drop(done);
                     });
