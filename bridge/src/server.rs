@@ -3,7 +3,7 @@
 //! HEARTBEAT frames into calls on the runner's [`Link`], streams DEVICE_STATE at the client's rate, and
 //! answers bad input with the spec's ERROR frames. It stops on `shutdown` or when the device faults.
 
-use iart_core::auth::{token_matches, AuthBackoff};
+use iart_core::auth::AuthBackoff;
 use std::future::Future;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -396,19 +396,16 @@ impl Handler {
                 }
                 if let Some(expected) = self.cfg.token.as_deref() {
                     let now = std::time::Instant::now();
-                    if !h
-                        .token
-                        .as_deref()
-                        .is_some_and(|t| token_matches(t, expected))
+                    if !self
+                        .backoff()
+                        .verify(self.peer_ip, h.token.as_deref(), expected, now)
                     {
-                        self.backoff().failed(self.peer_ip, now);
                         return Next::Fatal(ErrorMsg::new(
                             ErrorCode::Auth,
                             0,
                             "authentication failed: wrong or missing token",
                         ));
                     }
-                    self.backoff().succeeded(self.peer_ip);
                 }
                 *hello_done = true;
                 let hz = match h.stream_hz {

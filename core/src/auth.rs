@@ -80,6 +80,24 @@ impl AuthBackoff {
         *entry = (entry.0.saturating_add(1), now);
     }
 
+    /// Checks the token `ip` gave (`None`: it gave none) against `expected` at `now`, and records the
+    /// outcome: a wrong or missing token is a failure, a right one clears the address's record.
+    pub fn verify(
+        &mut self,
+        ip: IpAddr,
+        given: Option<&str>,
+        expected: &str,
+        now: Instant,
+    ) -> bool {
+        let ok = given.is_some_and(|g| token_matches(g, expected));
+        if ok {
+            self.succeeded(ip);
+        } else {
+            self.failed(ip, now);
+        }
+        ok
+    }
+
     /// Records a right token from `ip`: its failures are forgotten.
     pub fn succeeded(&mut self, ip: IpAddr) {
         self.failures.remove(&ip);
@@ -142,6 +160,18 @@ mod tests {
             MAX - Duration::from_secs(2)
         );
         assert_eq!(b.wait(A, t0 + MAX), Duration::ZERO);
+    }
+
+    #[test]
+    fn verify_counts_a_wrong_or_missing_token_and_a_right_one_clears_the_record() {
+        let t0 = Instant::now();
+        let mut b = AuthBackoff::default();
+        assert!(!b.verify(A, None, "s3cret", t0));
+        assert!(!b.verify(A, Some("guess"), "s3cret", t0));
+        assert_eq!(b.wait(A, t0), FIRST * 2);
+        assert!(b.verify(A, Some("s3cret"), "s3cret", t0));
+        assert_eq!(b.wait(A, t0), Duration::ZERO);
+        assert!(b.is_empty());
     }
 
     #[test]

@@ -8,7 +8,6 @@ use std::sync::Arc;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use futures::{SinkExt, StreamExt};
-use iart_core::auth::token_matches;
 use iart_protocol::{
     ByeAck, ErrorCode, ErrorMsg, Hello, IartCodec, Message, ProtocolError, State, Welcome, VERSION,
 };
@@ -385,16 +384,16 @@ async fn open(
             debug!(%peer, ?wait, "HELLO after failed ones: waiting");
             time::sleep(wait).await;
         }
-        if !token_matches(&h.token, expected) {
-            shared
-                .backoff()
-                .failed(peer.ip(), std::time::Instant::now());
+        let now = std::time::Instant::now();
+        if !shared
+            .backoff()
+            .verify(peer.ip(), Some(&h.token), expected, now)
+        {
             return Err((
                 ErrorCode::Auth,
                 "authentication failed: wrong or missing token".into(),
             ));
         }
-        shared.backoff().succeeded(peer.ip());
     }
     let mode = h
         .mode()
