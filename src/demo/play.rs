@@ -259,16 +259,7 @@ pub async fn play(mut spec: PlaySpec<'_>) -> anyhow::Result<Played> {
                 s_tx.send(Message::State(state)).await.map_err(|e| anyhow!("assist server {saddr}: sending STATE: {e}"))?;
                 pending.push_back((
                     Sample {
-                        row: Row {
-                            seq,
-                            t,
-                            features,
-                            pos: d.pos,
-                            label,
-                            p_assist: f32::NAN,
-                            assist: 0,
-                            source: 0,
-                        },
+                        row: Row::of_state(&state),
                         latency_s: f64::NAN,
                     },
                     now,
@@ -355,9 +346,7 @@ fn take_reply(
                 );
             }
             s.latency_s = sent.elapsed().as_secs_f64();
-            s.row.p_assist = d.p_assist;
-            s.row.assist = d.assist;
-            s.row.source = d.source;
+            s.row = s.row.answered_by(&d);
             out.samples.push(s);
             Ok(Some(s.assisted()))
         }

@@ -164,16 +164,6 @@ impl fmt::Display for ReplayReport {
     }
 }
 
-fn state_of(r: &Row) -> State {
-    State {
-        seq: r.seq,
-        t: r.t,
-        features: r.features,
-        pos: r.pos,
-        label: r.label,
-    }
-}
-
 /// Agreement of `decisions` (server rows) with the latched labels of the `input` rows they answer.
 pub fn agreement(input: &[Row], decisions: &[Row]) -> Agreement {
     let mut latched: BTreeMap<u32, bool> = BTreeMap::new();
@@ -248,7 +238,7 @@ pub async fn replay(rows: &[Row], opts: &ReplayOptions) -> anyhow::Result<Replay
         "nothing to replay: the recording has no rows"
     );
     let addr = opts.addr.clone();
-    let states: Vec<State> = rows.iter().map(state_of).collect();
+    let states: Vec<State> = rows.iter().map(Row::state).collect();
     let t0 = states[0].t;
     let by_seq: BTreeMap<u32, &Row> = rows.iter().map(|r| (r.seq, r)).collect();
     let mut out_rows = Vec::with_capacity(rows.len());
@@ -286,12 +276,7 @@ pub async fn replay(rows: &[Row], opts: &ReplayOptions) -> anyhow::Result<Replay
                 Some(Ok(Message::Decision(d))) => {
                     next += 1;
                     if let Some(r) = by_seq.get(&d.seq) {
-                        out_rows.push(Row {
-                            p_assist: d.p_assist,
-                            assist: d.assist,
-                            source: d.source,
-                            ..**r
-                        });
+                        out_rows.push(r.answered_by(&d));
                     }
                 }
                 Some(Ok(Message::Error(e))) => {

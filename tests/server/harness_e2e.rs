@@ -22,16 +22,7 @@ fn input_rows(n: u32) -> Vec<Row> {
                     _ => 0,
                 },
             );
-            Row {
-                seq: s.seq,
-                t: s.t,
-                features: s.features,
-                pos: s.pos,
-                label: s.label,
-                p_assist: f32::NAN,
-                assist: 0,
-                source: 0,
-            }
+            Row::of_state(&s)
         })
         .collect()
 }

@@ -97,21 +97,7 @@ async fn behind_haproxy_a_replay_survives_the_death_of_its_node_and_both_recordi
     drop(connect_when_up(front).await);
 
     // 12 s of states at 30 Hz, replayed in real time through the balancer.
-    let rows: Vec<Row> = (0..360)
-        .map(|k| {
-            let s = st(k, 0);
-            Row {
-                seq: s.seq,
-                t: s.t,
-                features: s.features,
-                pos: s.pos,
-                label: s.label,
-                p_assist: 0.0,
-                assist: 0,
-                source: 0,
-            }
-        })
-        .collect();
+    let rows: Vec<Row> = (0..360).map(|k| Row::of_state(&st(k, 0))).collect();
     let opts = ReplayOptions {
         addr: front.to_string(),
         tls: None,

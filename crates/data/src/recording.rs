@@ -37,6 +37,41 @@ pub struct Row {
 }
 
 impl Row {
+    /// The row of a STATE not (yet) answered: `p_assist` NaN, assistance off, source warm-up.
+    pub fn of_state(s: &iart_protocol::State) -> Row {
+        Row {
+            seq: s.seq,
+            t: s.t,
+            features: s.features,
+            pos: s.pos,
+            label: s.label,
+            p_assist: f32::NAN,
+            assist: 0,
+            source: 0,
+        }
+    }
+
+    /// This row with the decision that answered it.
+    pub fn answered_by(self, d: &iart_protocol::Decision) -> Row {
+        Row {
+            p_assist: d.p_assist,
+            assist: d.assist,
+            source: d.source,
+            ..self
+        }
+    }
+
+    /// The STATE this row records.
+    pub fn state(&self) -> iart_protocol::State {
+        iart_protocol::State {
+            seq: self.seq,
+            t: self.t,
+            features: self.features,
+            pos: self.pos,
+            label: self.label,
+        }
+    }
+
     /// Whether the patient was tracking rather than returning to the start ([`is_tracking`]).
     pub fn tracking(&self) -> bool {
         is_tracking(self.features[IS_TRACK].into())
@@ -511,6 +546,34 @@ pub fn patient_recordings(data_dir: &Path, patient: &str) -> Result<Vec<PathBuf>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_state_answered_by_a_decision_is_one_row_and_gives_the_state_back() {
+        let st = iart_protocol::State {
+            seq: 7,
+            t: 0.25,
+            features: [1.0, -2.0, 0.5, 2.3, f32::INFINITY, 30.0, 1.0],
+            pos: [f32::NAN, 1.0, 2.0],
+            label: 2,
+        };
+        let open = Row::of_state(&st);
+        assert!(open.p_assist.is_nan() && open.assist == 0 && open.source == 0);
+        let d = iart_protocol::Decision {
+            seq: 7,
+            p_assist: 0.8,
+            assist: 1,
+            source: 1,
+        };
+        let row = open.answered_by(&d);
+        assert_eq!((row.p_assist, row.assist, row.source), (0.8, 1, 1));
+        let back = row.state();
+        assert_eq!((back.seq, back.t, back.label), (st.seq, st.t, st.label));
+        assert_eq!(
+            back.features.map(f32::to_bits),
+            st.features.map(f32::to_bits)
+        );
+        assert_eq!(back.pos.map(f32::to_bits), st.pos.map(f32::to_bits));
+    }
 
     #[test]
     fn a_missing_sidecar_is_none_a_written_one_reads_back_and_a_bad_one_names_its_file() {

@@ -479,16 +479,7 @@ async fn on_state(a: &mut Active, s: &State) -> std::io::Result<Message> {
         },
     };
     if let Some(rec) = a.rec.as_mut() {
-        rec.push(&Row {
-            seq: s.seq,
-            t: s.t,
-            features: s.features,
-            pos: s.pos,
-            label: s.label,
-            p_assist: decision.p_assist,
-            assist: decision.assist,
-            source: decision.source,
-        })?;
+        rec.push(&Row::of_state(s).answered_by(&decision))?;
     }
     Ok(match failure {
         None => Message::Decision(decision),
