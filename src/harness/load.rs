@@ -11,12 +11,14 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context;
-use futures::{SinkExt, StreamExt};
+use futures::{FutureExt, SinkExt, StreamExt};
 use iart_protocol::{Message, Mode, State};
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, oneshot};
 use tokio::time::Instant;
 
-use super::client::{hello, Client};
+use futures::stream::SplitSink;
+
+use super::client::{hello, Client, Conn};
 
 /// What load to generate.
 #[derive(Debug, Clone)]
@@ -269,19 +271,95 @@ impl Schedule {
     }
 }
 
-/// The pacer: one thread that sleeps (with the OS's fine-grained timer, not the runtime's millisecond
-/// wheel) until each STATE is due, in time order over every session, and tells that session's writer to
-/// send it.
-fn pace(schedule: Schedule, n: u32, ticks: Vec<mpsc::UnboundedSender<u32>>) {
+/// The sending half of one session's connection.
+type Sink = SplitSink<Conn, Message>;
+
+/// A STATE the socket has not taken within this long abandons its session (its later STATEs are not
+/// sent, and the unanswered ones count as missing).
+const SEND_LIMIT: Duration = Duration::from_secs(1);
+
+/// What the pacer hands back to a session once its last STATE is sent: the sink (none if a send
+/// failed) and how late each STATE left after its scheduled instant.
+struct Sent {
+    sink: Option<Sink>,
+    lag_us: Vec<u32>,
+}
+
+/// One open session as the pacer holds it.
+struct Lane {
+    sink: Sink,
+    lag_us: Vec<u32>,
+    back: oneshot::Sender<Sent>,
+}
+
+/// Waits until `due`: sleeps on the OS timer until `slack` before it, then spins. A sleeping thread on
+/// a virtual machine wakes up to a millisecond late, which would count against the server.
+fn wait_until(due: std::time::Instant, slack: Duration) {
+    let now = std::time::Instant::now();
+    if due > now + slack {
+        std::thread::sleep(due - now - slack);
+    }
+    while std::time::Instant::now() < due {
+        std::hint::spin_loop();
+    }
+}
+
+/// How long before each due instant the pacer stops sleeping and spins: a millisecond, or a twentieth of
+/// the gap between two sends when that is shorter, so spinning takes at most 5 % of a core (the server
+/// may need the rest).
+fn spin_slack(schedule: &Schedule) -> Duration {
+    (schedule.period / schedule.sessions.max(1) as u32 / 20).min(Duration::from_millis(1))
+}
+
+/// The pacer: one thread that waits until each STATE is due, in time order over every session, and
+/// writes it to that session's socket itself (through the runtime, without waking a task), so a STATE
+/// leaves at its instant and not when a woken writer gets to run.
+fn pace(
+    rt: tokio::runtime::Handle,
+    schedule: Schedule,
+    n: u32,
+    rate: f64,
+    mut lanes: Vec<Option<Lane>>,
+) {
+    // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack (default 50 µs).
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+    }
+    let _runtime = rt.enter();
+    let slack = spin_slack(&schedule);
     for k in 0..n {
-        for (i, tx) in ticks.iter().enumerate() {
+        for (i, slot) in lanes.iter_mut().enumerate() {
+            let Some(lane) = slot.as_mut() else { continue };
             let due = schedule.due(i, k).into_std();
-            let now = std::time::Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
+            wait_until(due, slack);
+            lane.lag_us.push(micros(
+                std::time::Instant::now().saturating_duration_since(due),
+            ));
+            let state = Message::State(synthetic_state(i, k, rate));
+            // A socket with room takes the frame at the first poll, without the runtime's timer or a
+            // park; only a full one waits, and at most `SEND_LIMIT`.
+            let mut send = lane.sink.send(state);
+            let sent = match (&mut send).now_or_never() {
+                Some(r) => r.is_ok(),
+                None => matches!(
+                    rt.block_on(tokio::time::timeout(SEND_LIMIT, send)),
+                    Ok(Ok(()))
+                ),
+            };
+            if !sent {
+                let lane = slot.take().expect("the lane was just used");
+                let _ = lane.back.send(Sent {
+                    sink: None,
+                    lag_us: lane.lag_us,
+                });
             }
-            let _ = tx.send(k);
         }
+    }
+    for lane in lanes.into_iter().flatten() {
+        let _ = lane.back.send(Sent {
+            sink: Some(lane.sink),
+            lag_us: lane.lag_us,
+        });
     }
 }
 
@@ -304,43 +382,42 @@ async fn open_session(i: usize, opts: &LoadOptions) -> Result<(Client, u16), Str
     Ok((client, welcome.window))
 }
 
-/// One session: opens (and reports on `ready` when it has, or has failed to), waits for the schedule
-/// that starts once every session is open, then streams on the pacer's ticks.
+/// A session that has opened hands its sink to the pacer (none if it could not open).
+type Ready = (usize, Option<Lane>);
+
+/// One session: opens (and hands its sink to the pacer on `ready` when it has, or reports that it has
+/// failed to), waits for the schedule that starts once every session is open, then reads the replies
+/// to the STATEs the pacer sends.
 async fn one_session(
     i: usize,
     opts: Arc<LoadOptions>,
-    ready: mpsc::UnboundedSender<()>,
+    ready: mpsc::UnboundedSender<Ready>,
     mut schedule: tokio::sync::watch::Receiver<Option<Schedule>>,
-    mut ticks: mpsc::UnboundedReceiver<u32>,
 ) -> Result<SessionResult, String> {
-    let opened = open_session(i, &opts).await;
-    let _ = ready.send(());
-    let (client, window) = opened?;
+    let (client, window) = match open_session(i, &opts).await {
+        Ok(opened) => opened,
+        Err(e) => {
+            let _ = ready.send((i, None));
+            return Err(e);
+        }
+    };
+    let n = opts.states_per_session();
+    let (sink, mut stream) = client.split();
+    let (back, sent) = oneshot::channel();
+    let lane = Lane {
+        sink,
+        lag_us: Vec::with_capacity(n as usize),
+        back,
+    };
+    let _ = ready.send((i, Some(lane)));
     let schedule = schedule
         .wait_for(Option::is_some)
         .await
         .map_err(|_| format!("session {i}: the run was abandoned"))?
         .expect("waited for Some");
-    let n = opts.states_per_session();
-    // STATE k is due at `schedule.due(i, k)`, whenever the writer gets to send it: latency counts from
-    // there, so a writer held up by a slow server does not hide the delay (coordinated omission).
+    // STATE k is due at `schedule.due(i, k)`, whenever the pacer gets to send it: latency counts from
+    // there, so a sender held up by a slow server does not hide the delay (coordinated omission).
     let due = move |k: u32| schedule.due(i, k);
-    let (mut sink, mut stream) = client.split();
-    let rate = opts.rate_hz;
-    let writer = tokio::spawn(async move {
-        let mut lag = Vec::with_capacity(n as usize);
-        while let Some(k) = ticks.recv().await {
-            lag.push(micros(Instant::now().saturating_duration_since(due(k))));
-            if sink
-                .send(Message::State(synthetic_state(i, k, rate)))
-                .await
-                .is_err()
-            {
-                break;
-            }
-        }
-        (sink, lag)
-    });
 
     let mut r = SessionResult {
         window,
@@ -375,15 +452,18 @@ async fn one_session(
             _ => r.stray += 1,
         }
     }
-    let (mut sink, lag) = writer
+    let Sent { sink, lag_us: lag } = sent
         .await
-        .map_err(|e| format!("session {i}: writer failed: {e}"))?;
+        .map_err(|_| format!("session {i}: the pacer stopped"))?;
     r.sent = lag.len() as u64;
     r.missing = r.sent.saturating_sub(u64::from(answered));
     latency.truncate(lag.len());
     r.latencies_us = latency;
     r.send_lag_us = lag;
     // Close the session politely; its recording is the server's business.
+    let Some(mut sink) = sink else {
+        return Ok(r);
+    };
     if sink.send(Message::Bye).await.is_ok() {
         let _ = tokio::time::timeout(Duration::from_secs(2), stream.next()).await;
     }
@@ -472,21 +552,20 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
     let n = opts.states_per_session();
     let (ready_tx, mut ready_rx) = mpsc::unbounded_channel();
     let (go_tx, go_rx) = tokio::sync::watch::channel(None);
-    let mut senders = Vec::with_capacity(opts.sessions);
     let opening = Instant::now();
     let tasks: Vec<_> = (0..opts.sessions)
         .map(|i| {
-            let (tx, rx) = mpsc::unbounded_channel();
-            senders.push(tx);
             let (ready, go) = (ready_tx.clone(), go_rx.clone());
-            tokio::spawn(one_session(i, opts.clone(), ready, go, rx))
+            tokio::spawn(one_session(i, opts.clone(), ready, go))
         })
         .collect();
     // Every session opens (and its model loads) before the first STATE is due: the figures are of the
     // steady state, and the time to open them all is reported on its own.
+    let mut lanes: Vec<Option<Lane>> = (0..opts.sessions).map(|_| None).collect();
     for _ in 0..opts.sessions {
-        if ready_rx.recv().await.is_none() {
-            break;
+        match ready_rx.recv().await {
+            Some((i, lane)) => lanes[i] = lane,
+            None => break,
         }
     }
     let setup = opening.elapsed();
@@ -499,9 +578,11 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
     };
     let _ = go_tx.send(Some(schedule));
     let ping = tokio::spawn(ping_monitor(opts.clone(), end));
+    let rt = tokio::runtime::Handle::current();
+    let rate = opts.rate_hz;
     let pacer = std::thread::Builder::new()
         .name("iart-load-pacer".into())
-        .spawn(move || pace(schedule, n, senders))
+        .spawn(move || pace(rt, schedule, n, rate, lanes))
         .context("cannot start the pacer thread")?;
     tokio::time::sleep_until(start).await;
     let cpu_before = opts.server_pid.and_then(process_cpu_time);
@@ -536,7 +617,12 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
         }
     }
     report.elapsed = Instant::now().saturating_duration_since(start);
-    let _ = tokio::task::spawn_blocking(move || pacer.join()).await;
+    if !matches!(
+        tokio::task::spawn_blocking(move || pacer.join()).await,
+        Ok(Ok(()))
+    ) {
+        report.failures.push("the pacer thread panicked".into());
+    }
     if let (Some(pid), Some(before)) = (opts.server_pid, cpu_before) {
         if let Some(after) = process_cpu_time(pid) {
             let used = after.saturating_sub(before);
@@ -623,6 +709,29 @@ mod tests {
         let after = process_cpu_time(me).unwrap();
         assert!(after > before, "{before:?} -> {after:?}");
         assert!(process_cpu_time(u32::MAX).is_none());
+    }
+
+    #[test]
+    fn the_pacer_never_sends_before_the_scheduled_instant() {
+        for us in [0u64, 40, 300, 1_500, 4_000] {
+            let due = std::time::Instant::now() + Duration::from_micros(us);
+            wait_until(due, Duration::from_millis(1));
+            assert!(std::time::Instant::now() >= due, "{us} µs ahead");
+        }
+    }
+
+    #[test]
+    fn the_pacer_spins_at_most_a_twentieth_of_the_gap_between_sends_and_at_most_a_millisecond() {
+        let at = |sessions| Schedule {
+            start: Instant::now(),
+            period: Duration::from_secs_f64(1.0 / 30.0),
+            sessions,
+        };
+        assert_eq!(spin_slack(&at(1)), Duration::from_millis(1));
+        assert_eq!(spin_slack(&at(0)), Duration::from_millis(1));
+        let many = spin_slack(&at(1000));
+        let gap = Duration::from_secs_f64(1.0 / 30.0 / 1000.0);
+        assert!(many * 20 <= gap && many * 21 > gap, "{many:?} of {gap:?}");
     }
 
     #[test]

@@ -12,7 +12,6 @@
 use std::borrow::Cow;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{mpsc as std_mpsc, Arc, Mutex as StdMutex};
 use std::time::SystemTime;
 
@@ -40,15 +39,8 @@ struct Request {
 pub struct InferencePool {
     tx: std_mpsc::Sender<Request>,
     threads: usize,
-    /// Requests sent to the workers and not yet answered.
-    busy: Arc<AtomicUsize>,
-    /// Live [`ModelHandle`]s on this pool: one per session.
-    handles: Arc<AtomicUsize>,
 }
 
-/// Up to this many sessions per inference thread, a native model that few sessions share is scored on the
-/// session's own task while the pool is idle (see [`ModelHandle::infer`]).
-pub const INLINE_SESSIONS_PER_THREAD: usize = 200;
 /// A model shared by more sessions than this goes to the pool, where their windows batch.
 pub const INLINE_MAX_SHARING: usize = 4;
 
@@ -66,19 +58,13 @@ impl InferencePool {
         let threads = threads.max(1);
         let (tx, rx) = std_mpsc::channel::<Request>();
         let rx = Arc::new(StdMutex::new(rx));
-        let busy = Arc::new(AtomicUsize::new(0));
         for k in 0..threads {
-            let (rx, busy) = (rx.clone(), busy.clone());
+            let rx = rx.clone();
             std::thread::Builder::new()
                 .name(format!("iart-infer-{k}"))
-                .spawn(move || worker(rx, max_batch.max(1), &busy))?;
+                .spawn(move || worker(rx, max_batch.max(1)))?;
         }
-        Ok(InferencePool {
-            tx,
-            threads,
-            busy,
-            handles: Arc::new(AtomicUsize::new(0)),
-        })
+        Ok(InferencePool { tx, threads })
     }
 
     /// Worker threads.
@@ -116,16 +102,9 @@ struct HandleInner {
     pool: InferencePool,
 }
 
-impl Drop for HandleInner {
-    fn drop(&mut self) {
-        self.pool.handles.fetch_sub(1, Ordering::AcqRel);
-    }
-}
-
 impl ModelHandle {
     /// `policy`, known as `name`, scored on `pool`.
     pub fn new(policy: Arc<dyn Policy>, name: String, pool: InferencePool) -> Self {
-        pool.handles.fetch_add(1, Ordering::AcqRel);
         ModelHandle {
             inner: Arc::new(HandleInner { name, policy, pool }),
         }
@@ -153,25 +132,18 @@ impl ModelHandle {
 
     /// Whether [`ModelHandle::infer`] would score a window on the caller's task now.
     pub fn scores_inline(&self) -> bool {
-        let pool = &self.inner.pool;
-        let light =
-            pool.handles.load(Ordering::Acquire) <= INLINE_SESSIONS_PER_THREAD * pool.threads;
         // The cache holds one reference and every session's handle one more.
         let sharing = Arc::strong_count(&self.inner.policy).saturating_sub(1);
-        light
-            && sharing <= INLINE_MAX_SHARING
-            && self.inner.policy.backend() == Backend::Native
-            && pool.busy.load(Ordering::Acquire) == 0
+        sharing <= INLINE_MAX_SHARING && self.inner.policy.backend() == Backend::Native
     }
 
     /// Scores one window. A native model (tens of µs) that at most [`INLINE_MAX_SHARING`] sessions share,
-    /// so that its windows would not batch anyway, is scored right here while the pool is idle and the
-    /// server has at most [`INLINE_SESSIONS_PER_THREAD`] sessions per inference thread: that saves the two
-    /// thread hand-offs that dominate a lone session's latency and a patient's own model's CPU. Otherwise
-    /// the window goes to the pool, where it can share a `predict` with other sessions' windows and keeps
-    /// the reactor free, and the session's task only waits on a oneshot.
+    /// so that its windows would not batch anyway, is scored right here, however many sessions the
+    /// server holds: that saves the two thread hand-offs that dominate a lone session's latency, and a
+    /// patient's own model's CPU when the cores are full (the hand-offs are then a fifth of the work).
+    /// Otherwise the window goes to the pool, where it can share a `predict` with other sessions'
+    /// windows, and the session's task only waits on a oneshot.
     pub async fn infer(&self, window: Vec<f32>) -> Result<f32, String> {
-        let pool = &self.inner.pool;
         if self.scores_inline() {
             let policy = &*self.inner.policy;
             if let Some(msg) = length_error(window.len(), policy) {
@@ -181,7 +153,6 @@ impl ModelHandle {
         }
         let (reply, rx) = oneshot::channel();
         let policy = self.inner.policy.clone();
-        pool.busy.fetch_add(1, Ordering::AcqRel);
         self.inner
             .pool
             .tx
@@ -190,10 +161,7 @@ impl ModelHandle {
                 window,
                 reply,
             })
-            .map_err(|_| {
-                pool.busy.fetch_sub(1, Ordering::AcqRel);
-                "inference worker has stopped".to_string()
-            })?;
+            .map_err(|_| "inference worker has stopped".to_string())?;
         rx.await
             .map_err(|_| "inference worker dropped the request (it panicked?)".to_string())?
     }
@@ -201,7 +169,7 @@ impl ModelHandle {
 
 /// The worker loop: block for one request, drain up to `max_batch - 1` more, then one `predict` per
 /// model among them, and reply to all.
-fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize, busy: &AtomicUsize) {
+fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize) {
     let mut batch: Vec<Request> = Vec::with_capacity(max_batch);
     let mut group: Vec<Request> = Vec::with_capacity(max_batch);
     let mut input: Vec<f32> = Vec::new();
@@ -230,22 +198,19 @@ fn worker(rx: Arc<StdMutex<std_mpsc::Receiver<Request>>>, max_batch: usize, busy
                     i += 1;
                 }
             }
-            score(&mut group, &mut input, busy);
+            score(&mut group, &mut input);
         }
     }
     debug!("inference worker exiting");
 }
 
-/// One `predict` for `group` (requests for one model), replying to each; empties `group` and takes its
-/// requests off `busy`.
-fn score(group: &mut Vec<Request>, input: &mut Vec<f32>, busy: &AtomicUsize) {
+/// One `predict` for `group` (requests for one model), replying to each; empties `group`.
+fn score(group: &mut Vec<Request>, input: &mut Vec<f32>) {
     let policy = group[0].policy.clone();
-    // A request of the wrong length would poison the whole call; answer it alone. Each request stops
-    // counting as pending before its answer is sent, so a session that has its answer sees the pool idle.
+    // A request of the wrong length would poison the whole call; answer it alone.
     group.retain_mut(|r| match length_error(r.window.len(), &*policy) {
         None => true,
         Some(msg) => {
-            busy.fetch_sub(1, Ordering::AcqRel);
             let (tx, _) = oneshot::channel();
             let _ = std::mem::replace(&mut r.reply, tx).send(Err(msg));
             false
@@ -259,7 +224,6 @@ fn score(group: &mut Vec<Request>, input: &mut Vec<f32>, busy: &AtomicUsize) {
         input.extend_from_slice(&r.window);
     }
     let result = checked_predict(&*policy, input, group.len());
-    busy.fetch_sub(group.len(), Ordering::AcqRel);
     match result {
         Ok(p) => {
             for (r, p) in group.drain(..).zip(p) {
