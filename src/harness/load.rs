@@ -107,6 +107,9 @@ pub struct LoadReport {
     pub send_lag_p99: Duration,
     /// The server's CPU use over the run, in cores (with `server_pid`).
     pub server_cpu_cores: Option<f64>,
+    /// This load generator's own CPU use over the run, in cores: on a shared machine, what the server
+    /// could not have.
+    pub client_cpu_cores: Option<f64>,
     /// The server's CPU time per decision (with `server_pid`).
     pub server_cpu_per_decision: Option<Duration>,
     /// Replies later than `late_ms`.
@@ -181,6 +184,9 @@ impl fmt::Display for LoadReport {
                 "\nserver CPU: {cores:.2} cores, {:.0} µs per decision",
                 per.as_secs_f64() * 1e6
             )?;
+        }
+        if let Some(cores) = self.client_cpu_cores {
+            write!(f, "\nload generator CPU: {cores:.2} cores")?;
         }
         Ok(())
     }
@@ -586,6 +592,7 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
         .context("cannot start the pacer thread")?;
     tokio::time::sleep_until(start).await;
     let cpu_before = opts.server_pid.and_then(process_cpu_time);
+    let own_before = process_cpu_time(std::process::id());
     let mut report = LoadReport {
         setup,
         offered_per_sec: opts.sessions as f64 * opts.rate_hz,
@@ -622,6 +629,10 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
         Ok(Ok(()))
     ) {
         report.failures.push("the pacer thread panicked".into());
+    }
+    let run_secs = report.elapsed.as_secs_f64().max(1e-9);
+    if let (Some(before), Some(after)) = (own_before, process_cpu_time(std::process::id())) {
+        report.client_cpu_cores = Some(after.saturating_sub(before).as_secs_f64() / run_secs);
     }
     if let (Some(pid), Some(before)) = (opts.server_pid, cpu_before) {
         if let Some(after) = process_cpu_time(pid) {
