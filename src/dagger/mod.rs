@@ -486,7 +486,9 @@ pub fn retrain(cfg: &RetrainConfig) -> Result<RetrainOutcome, DaggerError> {
         "recordings": g.used.iter().map(|u| json!({"path": u.path, "mode": u.mode, "sha256": u.sha256})).collect::<Vec<_>>(),
     });
     let entry = reg.add(&outcome.weights, &meta, "retrain", parent.clone(), info)?;
-    let policy = iart_infer::load_policy(&reg.path_of(&entry.file), Backend::Tract)?;
+    // Scored on the native engine (checked against tract as it loads): on tract this pass over every
+    // training window took 0.88 s of an 11 s retrain, on the native engine 0.23 s.
+    let policy = iart_infer::load_policy(&reg.path_of(&entry.file), Backend::Native)?;
     let p = policy.predict(&g.ds.windows)?;
     let thr = policy.meta().threshold;
     let labels: Vec<bool> = g.ds.targets.iter().map(|&y| y > 0.5).collect();
