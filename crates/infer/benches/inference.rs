@@ -54,9 +54,13 @@ fn bench(c: &mut Criterion) {
     let shipped =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.onnx");
     let shipped_engines = engines(&shipped);
+    // Its own window length (60 samples since the two-second default), not the H = 100 model's.
+    let shipped_meta = shipped_engines[0].1.meta().clone();
+    let shipped_windows = synthetic_windows(64, shipped_meta.window, 5);
+    let swl = shipped_meta.window_len();
     let mut group = c.benchmark_group("inference_default_model");
     for batch in [1usize, 30, 64] {
-        let input = &windows[..batch * wl];
+        let input = &shipped_windows[..batch * swl];
         group.throughput(Throughput::Elements(batch as u64));
         for (name, policy) in &shipped_engines {
             group.bench_with_input(BenchmarkId::new(name.as_str(), batch), &batch, |b, _| {
