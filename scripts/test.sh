@@ -31,6 +31,9 @@ step "cargo test (tract and ort backends)"
 cargo build -p fakehd
 cargo test --workspace --features iart/ort
 
+step "every benchmark once (criterion's test mode: a bench that no longer runs fails here)"
+cargo test --workspace --features iart/ort --bench '*'
+
 if [ -x scripts/test_unity.sh ]; then
   step "C# client tests (mono)"
   scripts/test_unity.sh
