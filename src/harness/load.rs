@@ -11,12 +11,11 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context;
+use futures::stream::SplitSink;
 use futures::{FutureExt, SinkExt, StreamExt};
 use iart_protocol::{Message, Mode, State};
 use tokio::sync::{mpsc, oneshot};
 use tokio::time::Instant;
-
-use futures::stream::SplitSink;
 
 use super::client::{hello, Client, Conn};
 
@@ -298,6 +297,16 @@ struct Lane {
     back: oneshot::Sender<Sent>,
 }
 
+impl Lane {
+    /// Hands the lags, and the sink while it still works, back to the session.
+    fn hand_back(self, sink_works: bool) {
+        let _ = self.back.send(Sent {
+            sink: sink_works.then_some(self.sink),
+            lag_us: self.lag_us,
+        });
+    }
+}
+
 /// Waits until `due`: sleeps on the OS timer until `slack` before it, then spins. A sleeping thread on
 /// a virtual machine wakes up to a millisecond late, which would count against the server.
 fn wait_until(due: std::time::Instant, slack: Duration) {
@@ -353,19 +362,14 @@ fn pace(
                 ),
             };
             if !sent {
-                let lane = slot.take().expect("the lane was just used");
-                let _ = lane.back.send(Sent {
-                    sink: None,
-                    lag_us: lane.lag_us,
-                });
+                slot.take()
+                    .expect("the lane was just used")
+                    .hand_back(false);
             }
         }
     }
     for lane in lanes.into_iter().flatten() {
-        let _ = lane.back.send(Sent {
-            sink: Some(lane.sink),
-            lag_us: lane.lag_us,
-        });
+        lane.hand_back(true);
     }
 }
 

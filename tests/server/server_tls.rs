@@ -17,6 +17,14 @@ use tokio::net::TcpStream;
 use tokio_rustls::rustls::ProtocolVersion;
 use tokio_util::codec::Framed;
 
+/// The fixture's server configuration, speaking TLS with the fixture's server certificate.
+fn with_tls(fx: &Fixture, tls: &TlsFixture, mutual: bool, tls13_only: bool) -> ServerConfig {
+    ServerConfig {
+        tls: Some(tls.server(mutual, tls13_only)),
+        ..fx.config()
+    }
+}
+
 fn states(n: u32) -> Vec<State> {
     (0..n).map(|k| st(k, 0)).collect()
 }
@@ -58,11 +66,7 @@ async fn admitted(addr: std::net::SocketAddr, tls: &ClientTls, patient: &str) ->
 async fn a_tls_session_runs_from_hello_to_bye_on_tls13_and_is_recorded() {
     let fx = fixture();
     let tls = tls_fixture();
-    let srv = start(ServerConfig {
-        tls: Some(tls.server(false, false)),
-        ..fx.config()
-    })
-    .await;
+    let srv = start(with_tls(&fx, &tls, false, false)).await;
     let client = tls.client(&tls.ca, "localhost", false);
     let (mut c, version) = connect_raw(srv.addr, &client).await.unwrap();
     assert_eq!(version, Some(ProtocolVersion::TLSv1_3));
@@ -100,20 +104,12 @@ async fn a_tls12_client_is_served_unless_the_server_is_tls13_only() {
         tls12_only: true,
     })
     .unwrap();
-    let lenient = start(ServerConfig {
-        tls: Some(tls.server(false, false)),
-        ..fx.config()
-    })
-    .await;
+    let lenient = start(with_tls(&fx, &tls, false, false)).await;
     let (mut c, version) = connect_raw(lenient.addr, &tls12).await.unwrap();
     assert_eq!(version, Some(ProtocolVersion::TLSv1_2));
     assert!(hello_over(&mut c, "old-tablet").await.is_some());
 
-    let strict = start(ServerConfig {
-        tls: Some(tls.server(false, true)),
-        ..fx.config()
-    })
-    .await;
+    let strict = start(with_tls(&fx, &tls, false, true)).await;
     assert!(
         connect_raw(strict.addr, &tls12).await.is_err(),
         "a TLS 1.2 handshake must fail on a tls13_only server"
@@ -128,11 +124,7 @@ async fn a_tls12_client_is_served_unless_the_server_is_tls13_only() {
 async fn a_plaintext_client_on_a_tls_port_is_closed_without_a_session_and_others_carry_on() {
     let fx = fixture();
     let tls = tls_fixture();
-    let srv = start(ServerConfig {
-        tls: Some(tls.server(false, false)),
-        ..fx.config()
-    })
-    .await;
+    let srv = start(with_tls(&fx, &tls, false, false)).await;
     let client = tls.client(&tls.ca, "localhost", false);
     let (mut good, _) = connect_raw(srv.addr, &client).await.unwrap();
     assert!(hello_over(&mut good, "good").await.is_some());
@@ -159,11 +151,7 @@ async fn a_plaintext_client_on_a_tls_port_is_closed_without_a_session_and_others
 async fn a_client_refuses_a_server_certificate_from_another_ca_or_for_another_name() {
     let fx = fixture();
     let tls = tls_fixture();
-    let srv = start(ServerConfig {
-        tls: Some(tls.server(false, false)),
-        ..fx.config()
-    })
-    .await;
+    let srv = start(with_tls(&fx, &tls, false, false)).await;
     for (ca, name) in [(&tls.other_ca, "localhost"), (&tls.ca, "assist.example")] {
         let client = tls.client(ca, name, false);
         let e = connect_tls(srv.addr, &client)
@@ -184,11 +172,7 @@ async fn a_client_refuses_a_server_certificate_from_another_ca_or_for_another_na
 async fn mutual_tls_admits_only_clients_with_a_certificate_from_the_client_ca() {
     let fx = fixture();
     let tls = tls_fixture();
-    let srv = start(ServerConfig {
-        tls: Some(tls.server(true, false)),
-        ..fx.config()
-    })
-    .await;
+    let srv = start(with_tls(&fx, &tls, true, false)).await;
     // No certificate: the server's refusal arrives in the handshake or, on TLS 1.3, at the first read.
     let anonymous = tls.client(&tls.ca, "localhost", false);
     assert!(!admitted(srv.addr, &anonymous, "anon").await);
@@ -212,10 +196,9 @@ async fn a_peer_that_stalls_in_the_handshake_holds_its_slot_only_until_the_hello
     let fx = fixture();
     let tls = tls_fixture();
     let srv = start(ServerConfig {
-        tls: Some(tls.server(false, false)),
         hello_timeout: Duration::from_millis(400),
         max_sessions: 1,
-        ..fx.config()
+        ..with_tls(&fx, &tls, false, false)
     })
     .await;
     // Connects and sends half a ClientHello, then nothing.
@@ -248,9 +231,8 @@ async fn beyond_the_session_limit_a_tls_client_reads_error_7() {
     let fx = fixture();
     let tls = tls_fixture();
     let srv = start(ServerConfig {
-        tls: Some(tls.server(false, false)),
         max_sessions: 1,
-        ..fx.config()
+        ..with_tls(&fx, &tls, false, false)
     })
     .await;
     let client = tls.client(&tls.ca, "localhost", false);

@@ -28,6 +28,12 @@ namespace Iart.Client.Tests
             TestEnv.SplitAddr(TestEnv.Require(envVar), out host, out port);
         }
 
+        /// <summary>`iart serve` flags for the certificate and key named by two environment variables.</summary>
+        static string TlsServerArgs(string certVar, string keyVar)
+        {
+            return "--tls-cert '" + TestEnv.Require(certVar) + "' --tls-key '" + TestEnv.Require(keyVar) + "'";
+        }
+
         static TlsOptions TrustTestCa()
         {
             return TlsOptions.TrustingCaFile(TestEnv.Require("IART_TLS_CA"));
@@ -181,7 +187,7 @@ namespace Iart.Client.Tests
         [Test, Timeout(60000)]
         public void KilledTlsServerIsDetectedAndTheClientReconnectsOverTls()
         {
-            string tlsArgs = "--tls-cert '" + TestEnv.Require("IART_TLS_SERVER_CERT") + "' --tls-key '" + TestEnv.Require("IART_TLS_SERVER_KEY") + "'";
+            string tlsArgs = TlsServerArgs("IART_TLS_SERVER_CERT", "IART_TLS_SERVER_KEY");
             using (PeerProcess server = PeerProcess.Server(TestEnv.Require("IART_DATA_DIR"), tlsArgs).Start())
             using (IartClient c = Client("127.0.0.1", server.Port, "unity_tls_restart", TrustTestCa(), true))
             {
@@ -236,7 +242,7 @@ namespace Iart.Client.Tests
         public void ImpostorCaOfTheSameNameIsRefused()
         {
             // The server's certificate names "iART test CA" as its issuer but was signed by another key.
-            string args = "--tls-cert '" + TestEnv.Require("IART_TLS_IMPOSTOR_CERT") + "' --tls-key '" + TestEnv.Require("IART_TLS_IMPOSTOR_KEY") + "'";
+            string args = TlsServerArgs("IART_TLS_IMPOSTOR_CERT", "IART_TLS_IMPOSTOR_KEY");
             using (PeerProcess server = PeerProcess.Server(TestEnv.Require("IART_DATA_DIR"), args).Start())
             using (IartClient c = Client("127.0.0.1", server.Port, "unity_tls_impostor", TrustTestCa(), true))
             {
@@ -350,7 +356,7 @@ namespace Iart.Client.Tests
         [Test, Timeout(60000)]
         public void Tls13OnlyServerRefusesTheTls12Client()
         {
-            string args = "--tls13-only --tls-cert '" + TestEnv.Require("IART_TLS_SERVER_CERT") + "' --tls-key '" + TestEnv.Require("IART_TLS_SERVER_KEY") + "'";
+            string args = "--tls13-only " + TlsServerArgs("IART_TLS_SERVER_CERT", "IART_TLS_SERVER_KEY");
             using (PeerProcess server = PeerProcess.Server(TestEnv.Require("IART_DATA_DIR"), args).Start())
             using (IartClient c = Client("127.0.0.1", server.Port, "unity_tls13", TrustTestCa(), true))
             {
