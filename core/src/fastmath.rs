@@ -8,15 +8,34 @@
 //! `exp` never returns inf/0 for finite input, `sigmoid` saturates to 0/1 and `tanh` to ±1.
 
 /// Below this `exp` returns `exp(EXP_LO)` (2⁻¹²⁶ scale stays a normal number).
-const EXP_LO: f32 = -87.3;
+pub(crate) const EXP_LO: f32 = -87.3;
 /// Above this `exp` returns `exp(EXP_HI)` (2¹²⁷ is the largest finite power of two).
-const EXP_HI: f32 = 88.3;
-const LOG2E: f32 = std::f32::consts::LOG2_E;
+pub(crate) const EXP_HI: f32 = 88.3;
+pub(crate) const LOG2E: f32 = std::f32::consts::LOG2_E;
 /// ln 2 split in two (Cephes): C1 is exact in few bits so `n·C1` is exact.
-const LN2_HI: f32 = 0.693_359_4;
-const LN2_LO: f32 = -2.121_944_4e-4;
+pub(crate) const LN2_HI: f32 = 0.693_359_4;
+pub(crate) const LN2_LO: f32 = -2.121_944_4e-4;
 /// 1.5·2²³: adding it rounds a float of magnitude < 2²² to an integer held in the low mantissa bits.
-const ROUND_MAGIC: f32 = 12_582_912.0;
+pub(crate) const ROUND_MAGIC: f32 = 12_582_912.0;
+/// `exp`'s polynomial on the reduced argument, highest degree first (Cephes `expf`).
+pub(crate) const EXP_P: [f32; 6] = [
+    1.987_569_1e-4,
+    1.398_2e-3,
+    8.333_452e-3,
+    4.166_579_6e-2,
+    1.666_666_5e-1,
+    5e-1,
+];
+/// `tanh`'s odd polynomial in x² for |x| < [`TANH_SMALL`], highest degree first (Cephes `tanhf`).
+pub(crate) const TANH_P: [f32; 5] = [
+    -5.704_988_7e-3,
+    2.063_909e-2,
+    -5.373_971_6e-2,
+    1.333_144_2e-1,
+    -3.333_328_3e-1,
+];
+/// Below this |x| `tanh` uses the odd polynomial.
+pub(crate) const TANH_SMALL: f32 = 0.625;
 
 /// e^x for finite x (clamped to [−87.3, 88.3]); relative error < 3e-7.
 #[inline(always)]
@@ -28,10 +47,7 @@ pub fn exp(x: f32) -> f32 {
     let r = x - n * LN2_HI;
     let r = r - n * LN2_LO;
     let z = r * r;
-    let p = ((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 5e-1;
+    let p = EXP_P[1..].iter().fold(EXP_P[0], |p, c| p * r + c);
     let y = p * z + r + 1.0;
     // The low mantissa bits of `t` hold n (two's complement around 0x4B40_0000).
     let n_int = t.to_bits().wrapping_sub(0x4B40_0000);
@@ -55,13 +71,8 @@ pub fn tanh(x: f32) -> f32 {
     let big = if x < 0.0 { -big } else { big };
     // Small branch: Cephes' odd polynomial.
     let z = x * x;
-    let small =
-        ((((-5.704_988_7e-3 * z + 2.063_909e-2) * z - 5.373_971_6e-2) * z + 1.333_144_2e-1) * z
-            - 3.333_328_3e-1)
-            * z
-            * x
-            + x;
-    if a < 0.625 {
+    let small = TANH_P[1..].iter().fold(TANH_P[0], |p, c| p * z + c) * z * x + x;
+    if a < TANH_SMALL {
         small
     } else {
         big

@@ -8,10 +8,10 @@
 //! overrides it): AVX-512 (8 rows × two panels), AVX2+FMA (up to 6 rows × one panel as two 8-lane
 //! vectors) and a portable plain-Rust one that auto-vectorises for the baseline ISA and runs anywhere. All
 //! three sum in the same order ([`KC`]-deep blocks, each summed front to back), so the two FMA kernels
-//! agree bit for bit and the portable one differs only by rounding each product. The element-wise gate
-//! loops ([`cell_forward`], and the trainer's backward step through [`multiversion!`]) get an AVX-512 or
-//! AVX2 clone following the chosen kernel (same IEEE operations, no FMA contraction, so bit-identical to
-//! the portable build).
+//! agree bit for bit and the portable one differs only by rounding each product. The trainer's backward
+//! gate loop gets an AVX-512 or AVX2 clone following the chosen kernel through [`multiversion!`] (same
+//! IEEE operations, no FMA contraction, so bit-identical to the portable build); the forward cell step
+//! ([`cell_forward_impl`]) is the portable one, and [`crate::approx`] has its fast paths.
 
 use std::fmt;
 
@@ -725,9 +725,10 @@ macro_rules! multiversion {
     };
 }
 
-/// One forward time step for every row of the batch: bias, gate activations, cell and hidden state.
-/// `gt` is `[B, 4H]` pre-activations (activated in place), `c_prev` the previous `[B, H]` cells (`None` at
-/// t = 0, i.e. zeros).
+/// One forward time step for every row of the batch: bias, gate activations, cell and hidden state, in
+/// plain Rust on [`crate::fastmath`]'s exact-to-5e-7 functions: the portable kernel's cell step and the
+/// reference for [`crate::approx::cell_forward_approx`]. `gt` is `[B, 4H]` pre-activations (activated in
+/// place), `c_prev` the previous `[B, H]` cells (`None` at t = 0, i.e. zeros).
 #[inline(always)]
 pub fn cell_forward_impl(
     gt: &mut [f32],
@@ -772,13 +773,6 @@ pub fn cell_forward_impl(
         }
     }
 }
-
-crate::multiversion!(
-    /// See [`cell_forward_impl`].
-    pub fn cell_forward => cell_forward_impl(
-        gt: &mut [f32], bias: &[f32], c_prev: Option<&[f32]>, ct: &mut [f32], tct: &mut [f32], ht: &mut [f32], h: usize,
-    )
-);
 
 #[cfg(test)]
 mod tests {

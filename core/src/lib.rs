@@ -13,10 +13,11 @@
 //! - [`sim`]: the simulated patient, therapists, override rule and the world that runs them together.
 //! - [`stats`]: the nearest-rank percentile and the interpolated quantile, for every figure.
 //! - [`V3`]: a point or vector, nalgebra's stack `Vector3<f64>`.
-//! - [`kernels`] and [`fastmath`]: the LSTM's packed GEMM microkernels (AVX-512, AVX2+FMA, portable), its
-//!   cell step and vectorisable `exp`/`sigmoid`/`tanh`, shared by the trainer and the native inference
-//!   engine.
+//! - [`kernels`], [`approx`] and [`fastmath`]: the LSTM's packed GEMM microkernels (AVX-512, AVX2+FMA,
+//!   portable), its cell step (with FMA and reciprocal-estimate fast paths) and vectorisable
+//!   `exp`/`sigmoid`/`tanh`, shared by the trainer and the native inference engine.
 
+pub mod approx;
 pub mod auth;
 pub mod control;
 pub mod curves;

@@ -11,7 +11,8 @@
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use iart_core::kernels::{self, cell_forward, Kernel};
+use iart_core::approx::cell_forward_approx;
+use iart_core::kernels::{self, Kernel};
 
 use iart_model::{
     self as model, policy_id, window_count, Backend, LstmWeights, ModelError, ModelMeta, Policy,
@@ -341,7 +342,8 @@ impl NativePolicy {
             } else {
                 (&cur[0], &mut prev[0])
             };
-            cell_forward(
+            cell_forward_approx(
+                self.kernel,
                 &mut s.gates[..b * g4],
                 &block.bias,
                 (t > 0).then(|| &c_prev[..b * h]),

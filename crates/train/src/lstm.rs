@@ -28,10 +28,9 @@
 
 use rand::Rng;
 
+use iart_core::approx::cell_forward_approx;
 use iart_core::kernels::{self, Kernel};
 use iart_core::{fastmath, multiversion};
-
-pub use iart_core::kernels::cell_forward;
 
 /// Network dimensions: hidden size H, input size I, sequence length T.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -365,7 +364,8 @@ pub fn forward<'w>(params: &[f32], ws: &'w mut Workspace, batch: usize) -> &'w [
         let ct = &mut c_rest[..b * h];
         let tct = &mut ws.tcell[t * b * h..(t + 1) * b * h];
         let ht = &mut ws.hid[t * b * h..(t + 1) * b * h];
-        cell_forward(gt, p.b, c_prev, ct, tct, ht, h);
+        let kern = ws.kernel.unwrap_or_else(kernels::kernel);
+        cell_forward_approx(kern, gt, p.b, c_prev, ct, tct, ht, h);
     }
     let last = &ws.hid[(t_len - 1) * b * h..t_len * b * h];
     for j in 0..b {
@@ -1000,7 +1000,7 @@ mod tests {
     }
 
     #[test]
-    fn the_elementwise_gate_clones_are_bit_identical_to_the_portable_loops() {
+    fn the_backward_gate_clones_are_bit_identical_to_the_portable_loops() {
         // Whichever clone the chosen kernel selects (AVX-512, AVX2 or none) must match the plain loops
         // bit for bit; h = 37 gives full vectors and a remainder.
         let (h, rows) = (37, 3);
@@ -1011,18 +1011,14 @@ mod tests {
         let cp = wave(rows * h, 0.7, 1.5);
         for c_prev in [Some(&cp[..]), None] {
             let mut g1 = wave(rows * 4 * h, 0.37, 4.0);
-            let mut g2 = g1.clone();
             let (mut c1, mut t1, mut h1) = (
                 vec![0.0; rows * h],
                 vec![0.0; rows * h],
                 vec![0.0; rows * h],
             );
-            let (mut c2, mut t2, mut h2) = (c1.clone(), t1.clone(), h1.clone());
-            cell_forward(&mut g1, &bias, c_prev, &mut c1, &mut t1, &mut h1, h);
             iart_core::kernels::cell_forward_impl(
-                &mut g2, &bias, c_prev, &mut c2, &mut t2, &mut h2, h,
+                &mut g1, &bias, c_prev, &mut c1, &mut t1, &mut h1, h,
             );
-            assert_eq!((&g1, &c1, &t1, &h1), (&g2, &c2, &t2, &h2), "forward");
 
             let dh = wave(rows * h, 0.29, 0.8);
             let mut dc1 = wave(rows * h, 0.53, 0.6);

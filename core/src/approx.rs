@@ -1,0 +1,541 @@
+//! The LSTM's forward cell step on AVX-512 or AVX2+FMA, for the trainer and the native inference engine:
+//! the same Cephes `exp` and `tanh` as [`crate::fastmath`] in intrinsics with fused multiply-adds, and
+//! each `1/d` taken as the hardware's reciprocal estimate refined by one Newton step instead of a
+//! division (the division is the slowest instruction of the gate loop, and that loop, not the product,
+//! is most of a small LSTM's time). The results differ from the portable
+//! [`crate::kernels::cell_forward_impl`], which the portable kernel runs, and between the two fast paths,
+//! by a few units in the last place (the tests bound it), so a model trained on one CPU is not bit for
+//! bit the one another CPU trains; the native engine is still checked against tract at load.
+
+use crate::kernels::{cell_forward_impl, Kernel};
+
+/// One forward time step for every row of the batch, as [`crate::kernels::cell_forward_impl`]
+/// (`gt` is `[B, 4H]` pre-activations in the gate order i, o, f, c, activated in place; `c_prev` is
+/// `None` at t = 0), on `kernel`'s fast path. Panics if the CPU cannot run `kernel`.
+#[allow(clippy::too_many_arguments)]
+pub fn cell_forward_approx(
+    kernel: Kernel,
+    gt: &mut [f32],
+    bias: &[f32],
+    c_prev: Option<&[f32]>,
+    ct: &mut [f32],
+    tct: &mut [f32],
+    ht: &mut [f32],
+    h: usize,
+) {
+    let rows = gt.len() / (4 * h);
+    assert!(gt.len() == rows * 4 * h && bias.len() >= 4 * h);
+    assert!(ct.len() >= rows * h && tct.len() >= rows * h && ht.len() >= rows * h);
+    assert!(c_prev.is_none_or(|c| c.len() >= rows * h));
+    assert!(
+        kernel.supported(),
+        "this CPU cannot run the {kernel} kernel"
+    );
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU supports AVX-512F (asserted above) and every slice is long enough.
+        Kernel::Avx512 => unsafe { x86::cell512(gt, bias, c_prev, ct, tct, ht, h) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU supports AVX2 and FMA (asserted above) and every slice is long enough.
+        Kernel::Avx2Fma => unsafe { x86::cell256(gt, bias, c_prev, ct, tct, ht, h) },
+        _ => cell_forward_impl(gt, bias, c_prev, ct, tct, ht, h),
+    }
+}
+
+/// `v[k] = sigmoid(v[k])` on `kernel`'s fast path (the exact [`crate::fastmath::sigmoid`] on the
+/// portable one). Panics if the CPU cannot run `kernel`.
+pub fn sigmoid_slice_approx(kernel: Kernel, v: &mut [f32]) {
+    assert!(
+        kernel.supported(),
+        "this CPU cannot run the {kernel} kernel"
+    );
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU supports AVX-512F.
+        Kernel::Avx512 => unsafe { x86::map512::<false>(v) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU supports AVX2 and FMA.
+        Kernel::Avx2Fma => unsafe { x86::map256::<false>(v) },
+        _ => crate::fastmath::sigmoid_slice(v),
+    }
+}
+
+/// `v[k] = tanh(v[k])` on `kernel`'s fast path (the exact [`crate::fastmath::tanh`] on the portable
+/// one). Panics if the CPU cannot run `kernel`.
+pub fn tanh_slice_approx(kernel: Kernel, v: &mut [f32]) {
+    assert!(
+        kernel.supported(),
+        "this CPU cannot run the {kernel} kernel"
+    );
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU supports AVX-512F.
+        Kernel::Avx512 => unsafe { x86::map512::<true>(v) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU supports AVX2 and FMA.
+        Kernel::Avx2Fma => unsafe { x86::map256::<true>(v) },
+        _ => crate::fastmath::tanh_slice(v),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use crate::fastmath::{
+        EXP_HI, EXP_LO, EXP_P, LN2_HI, LN2_LO, LOG2E, ROUND_MAGIC, TANH_P, TANH_SMALL,
+    };
+
+    /// One vector of f32 lanes and the operations the cell step needs, so that `exp`, `sigmoid`, `tanh`
+    /// and the cell step are written once for both instruction sets. Every method is `unsafe`: it may
+    /// only run on a CPU with the type's instruction set, inlined into a function that enables it.
+    trait Lanes: Copy {
+        /// Lanes per vector.
+        const N: usize;
+        /// Which lanes a partial vector keeps.
+        type Mask: Copy;
+        unsafe fn mask(k: usize, n: usize) -> Self::Mask;
+        unsafe fn load(m: Self::Mask, p: *const f32) -> Self;
+        unsafe fn store(self, m: Self::Mask, p: *mut f32);
+        unsafe fn splat(x: f32) -> Self;
+        unsafe fn add(self, b: Self) -> Self;
+        unsafe fn mul(self, b: Self) -> Self;
+        /// `self · b + c`, fused.
+        unsafe fn fmadd(self, b: Self, c: Self) -> Self;
+        /// `c − self · b`, fused.
+        unsafe fn fnmadd(self, b: Self, c: Self) -> Self;
+        unsafe fn clamp(self, lo: f32, hi: f32) -> Self;
+        /// `(n, t)` with n = round(self · log₂e) as a float and `t` whatever [`Lanes::scale`] needs.
+        unsafe fn exp_split(self) -> (Self, Self);
+        /// `self · 2ⁿ` for the `(n, t)` of [`Lanes::exp_split`].
+        unsafe fn scale(self, n: Self, t: Self) -> Self;
+        /// The hardware's estimate of `1/self`.
+        unsafe fn recip_estimate(self) -> Self;
+        unsafe fn abs(self) -> Self;
+        /// `self` with the sign of `x` (`self` ≥ 0).
+        unsafe fn with_sign_of(self, x: Self) -> Self;
+        /// `small` where `a < thr`, else `self`.
+        unsafe fn select_below(self, a: Self, thr: f32, small: Self) -> Self;
+    }
+
+    /// The [`Lanes`] methods that are one intrinsic each, the same on both instruction sets.
+    macro_rules! arithmetic {
+        ($set1:ident, $add:ident, $mul:ident, $fmadd:ident, $fnmadd:ident, $min:ident, $max:ident) => {
+            #[inline(always)]
+            unsafe fn splat(x: f32) -> Self {
+                $set1(x)
+            }
+            #[inline(always)]
+            unsafe fn add(self, b: Self) -> Self {
+                $add(self, b)
+            }
+            #[inline(always)]
+            unsafe fn mul(self, b: Self) -> Self {
+                $mul(self, b)
+            }
+            #[inline(always)]
+            unsafe fn fmadd(self, b: Self, c: Self) -> Self {
+                $fmadd(self, b, c)
+            }
+            #[inline(always)]
+            unsafe fn fnmadd(self, b: Self, c: Self) -> Self {
+                $fnmadd(self, b, c)
+            }
+            #[inline(always)]
+            unsafe fn clamp(self, lo: f32, hi: f32) -> Self {
+                $min($max(self, $set1(lo)), $set1(hi))
+            }
+        };
+    }
+
+    impl Lanes for __m512 {
+        const N: usize = 16;
+        type Mask = __mmask16;
+        #[inline(always)]
+        unsafe fn mask(k: usize, n: usize) -> __mmask16 {
+            let left = n - k;
+            if left >= 16 {
+                0xffff
+            } else {
+                ((1u32 << left) - 1) as __mmask16
+            }
+        }
+        #[inline(always)]
+        unsafe fn load(m: __mmask16, p: *const f32) -> Self {
+            // SAFETY: the caller keeps every lane of `m` inside its slice; masked lanes are not read.
+            unsafe { _mm512_maskz_loadu_ps(m, p) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, m: __mmask16, p: *mut f32) {
+            // SAFETY: as `load`; masked lanes are not written.
+            unsafe { _mm512_mask_storeu_ps(p, m, self) }
+        }
+        arithmetic!(
+            _mm512_set1_ps,
+            _mm512_add_ps,
+            _mm512_mul_ps,
+            _mm512_fmadd_ps,
+            _mm512_fnmadd_ps,
+            _mm512_min_ps,
+            _mm512_max_ps
+        );
+        #[inline(always)]
+        unsafe fn exp_split(self) -> (Self, Self) {
+            let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+                _mm512_mul_ps(self, _mm512_set1_ps(LOG2E)),
+            );
+            (n, n)
+        }
+        #[inline(always)]
+        unsafe fn scale(self, n: Self, _t: Self) -> Self {
+            _mm512_scalef_ps(self, n)
+        }
+        #[inline(always)]
+        unsafe fn recip_estimate(self) -> Self {
+            _mm512_rcp14_ps(self)
+        }
+        #[inline(always)]
+        unsafe fn abs(self) -> Self {
+            _mm512_abs_ps(self)
+        }
+        #[inline(always)]
+        unsafe fn with_sign_of(self, x: Self) -> Self {
+            let neg = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(x, _mm512_setzero_ps());
+            _mm512_mask_sub_ps(self, neg, _mm512_setzero_ps(), self)
+        }
+        #[inline(always)]
+        unsafe fn select_below(self, a: Self, thr: f32, small: Self) -> Self {
+            let below = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(a, _mm512_set1_ps(thr));
+            _mm512_mask_blend_ps(below, self, small)
+        }
+    }
+
+    impl Lanes for __m256 {
+        const N: usize = 8;
+        /// `maskload`'s sign-bit mask.
+        type Mask = __m256i;
+        #[inline(always)]
+        unsafe fn mask(k: usize, n: usize) -> __m256i {
+            let left = (n - k).min(8) as i32;
+            _mm256_cmpgt_epi32(
+                _mm256_set1_epi32(left),
+                _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+            )
+        }
+        #[inline(always)]
+        unsafe fn load(m: __m256i, p: *const f32) -> Self {
+            // SAFETY: the caller keeps every lane of `m` inside its slice; masked lanes are not read.
+            unsafe { _mm256_maskload_ps(p, m) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, m: __m256i, p: *mut f32) {
+            // SAFETY: as `load`; masked lanes are not written.
+            unsafe { _mm256_maskstore_ps(p, m, self) }
+        }
+        arithmetic!(
+            _mm256_set1_ps,
+            _mm256_add_ps,
+            _mm256_mul_ps,
+            _mm256_fmadd_ps,
+            _mm256_fnmadd_ps,
+            _mm256_min_ps,
+            _mm256_max_ps
+        );
+        #[inline(always)]
+        unsafe fn exp_split(self) -> (Self, Self) {
+            // Adding 1.5·2²³ rounds to an integer held in the low mantissa bits of `t`.
+            let t = _mm256_fmadd_ps(self, _mm256_set1_ps(LOG2E), _mm256_set1_ps(ROUND_MAGIC));
+            (_mm256_sub_ps(t, _mm256_set1_ps(ROUND_MAGIC)), t)
+        }
+        #[inline(always)]
+        unsafe fn scale(self, _n: Self, t: Self) -> Self {
+            // n sits in `t`'s low mantissa bits (two's complement around 0x4B40_0000).
+            let ni = _mm256_sub_epi32(_mm256_castps_si256(t), _mm256_set1_epi32(0x4B40_0000));
+            let pow = _mm256_slli_epi32::<23>(_mm256_add_epi32(ni, _mm256_set1_epi32(127)));
+            _mm256_mul_ps(self, _mm256_castsi256_ps(pow))
+        }
+        #[inline(always)]
+        unsafe fn recip_estimate(self) -> Self {
+            _mm256_rcp_ps(self)
+        }
+        #[inline(always)]
+        unsafe fn abs(self) -> Self {
+            _mm256_andnot_ps(_mm256_set1_ps(-0.0), self)
+        }
+        #[inline(always)]
+        unsafe fn with_sign_of(self, x: Self) -> Self {
+            _mm256_xor_ps(self, _mm256_and_ps(x, _mm256_set1_ps(-0.0)))
+        }
+        #[inline(always)]
+        unsafe fn select_below(self, a: Self, thr: f32, small: Self) -> Self {
+            let below = _mm256_cmp_ps::<_CMP_LT_OQ>(a, _mm256_set1_ps(thr));
+            _mm256_blendv_ps(self, small, below)
+        }
+    }
+
+    /// e^x (clamped as [`crate::fastmath::exp`]).
+    #[inline(always)]
+    unsafe fn exp<V: Lanes>(x: V) -> V {
+        // SAFETY: the caller runs on V's instruction set (the contract of every `Lanes` method).
+        unsafe {
+            let x = x.clamp(EXP_LO, EXP_HI);
+            let (n, t) = x.exp_split();
+            let r = n.fnmadd(V::splat(LN2_HI), x);
+            let r = n.fnmadd(V::splat(LN2_LO), r);
+            let p = EXP_P[1..]
+                .iter()
+                .fold(V::splat(EXP_P[0]), |p, c| p.fmadd(r, V::splat(*c)));
+            p.fmadd(r.mul(r), r).add(V::splat(1.0)).scale(n, t)
+        }
+    }
+
+    /// 1/d for d ≥ 1: the hardware estimate and one Newton step.
+    #[inline(always)]
+    unsafe fn recip<V: Lanes>(d: V) -> V {
+        // SAFETY: as `exp`.
+        unsafe {
+            let r = d.recip_estimate();
+            r.mul(d.fnmadd(r, V::splat(2.0)))
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn sigmoid<V: Lanes>(x: V) -> V {
+        // SAFETY: as `exp`.
+        unsafe { recip(exp(x.mul(V::splat(-1.0))).add(V::splat(1.0))) }
+    }
+
+    #[inline(always)]
+    unsafe fn tanh<V: Lanes>(x: V) -> V {
+        // SAFETY: as `exp`.
+        unsafe {
+            let a = x.abs();
+            let r = recip(exp(a.add(a)).add(V::splat(1.0)));
+            let big = V::splat(2.0).fnmadd(r, V::splat(1.0)).with_sign_of(x);
+            let z = x.mul(x);
+            let p = TANH_P[1..]
+                .iter()
+                .fold(V::splat(TANH_P[0]), |p, c| p.fmadd(z, V::splat(*c)));
+            big.select_below(a, TANH_SMALL, p.mul(z).fmadd(x, x))
+        }
+    }
+
+    /// `v = tanh(v)` when `TANH`, else `v = sigmoid(v)`.
+    #[inline(always)]
+    unsafe fn map<V: Lanes, const TANH: bool>(v: &mut [f32]) {
+        let n = v.len();
+        let p = v.as_mut_ptr();
+        for k in (0..n).step_by(V::N) {
+            // SAFETY: the mask keeps every lane inside `v`; the caller runs on V's instruction set.
+            unsafe {
+                let m = V::mask(k, n);
+                let x = V::load(m, p.add(k));
+                let y = if TANH { tanh(x) } else { sigmoid(x) };
+                y.store(m, p.add(k));
+            }
+        }
+    }
+
+    /// See [`super::cell_forward_approx`].
+    #[inline(always)]
+    unsafe fn cell<V: Lanes>(
+        gt: &mut [f32],
+        bias: &[f32],
+        c_prev: Option<&[f32]>,
+        ct: &mut [f32],
+        tct: &mut [f32],
+        ht: &mut [f32],
+        h: usize,
+    ) {
+        let g4 = 4 * h;
+        let rows = gt.len() / g4;
+        let (g, b) = (gt.as_mut_ptr(), bias.as_ptr());
+        let (c, tc, hh) = (ct.as_mut_ptr(), tct.as_mut_ptr(), ht.as_mut_ptr());
+        let cp = c_prev.map(|c| c.as_ptr());
+        for j in 0..rows {
+            // SAFETY: every lane the masks keep lies inside row j of its slice (the caller checked the
+            // sizes); masked lanes are neither read nor written; the caller runs on V's instruction set.
+            unsafe {
+                let g = g.add(j * g4);
+                for k in (0..h).step_by(V::N) {
+                    let m = V::mask(k, h);
+                    let gate =
+                        |q: usize| V::load(m, g.add(q * h + k)).add(V::load(m, b.add(q * h + k)));
+                    let (gi, go, gf) = (sigmoid(gate(0)), sigmoid(gate(1)), sigmoid(gate(2)));
+                    let gc = tanh(gate(3));
+                    for (q, v) in [gi, go, gf, gc].into_iter().enumerate() {
+                        v.store(m, g.add(q * h + k));
+                    }
+                    let at = j * h + k;
+                    let cn = match cp {
+                        Some(cp) => gf.fmadd(V::load(m, cp.add(at)), gi.mul(gc)),
+                        None => gi.mul(gc),
+                    };
+                    let t = tanh(cn);
+                    cn.store(m, c.add(at));
+                    t.store(m, tc.add(at));
+                    go.mul(t).store(m, hh.add(at));
+                }
+            }
+        }
+    }
+
+    /// The entry points for one instruction set: `$map` (`v = tanh(v)` when `TANH`, else
+    /// `v = sigmoid(v)`) and `$cell` (see [`super::cell_forward_approx`]) on lanes `$v`.
+    macro_rules! entry_points {
+        ($feature:literal, $v:ty, $map:ident, $cell:ident) => {
+            /// # Safety
+            #[doc = concat!("The CPU must support ", $feature, ".")]
+            #[target_feature(enable = $feature)]
+            pub(super) unsafe fn $map<const TANH: bool>(v: &mut [f32]) {
+                // SAFETY: the instruction set is enabled here.
+                unsafe { map::<$v, TANH>(v) }
+            }
+
+            /// # Safety
+            #[doc = concat!("The CPU must support ", $feature, "; the slices must hold `rows × 4h` (`gt`),")]
+            /// `4h` (`bias`) and `rows × h` (the others) values.
+            #[target_feature(enable = $feature)]
+            pub(super) unsafe fn $cell(
+                gt: &mut [f32],
+                bias: &[f32],
+                c_prev: Option<&[f32]>,
+                ct: &mut [f32],
+                tct: &mut [f32],
+                ht: &mut [f32],
+                h: usize,
+            ) {
+                // SAFETY: the instruction set is enabled here; the caller's sizes.
+                unsafe { cell::<$v>(gt, bias, c_prev, ct, tct, ht, h) }
+            }
+        };
+    }
+
+    entry_points!("avx512f", __m512, map512, cell512);
+    entry_points!("avx2,fma", __m256, map256, cell256);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every fast path this CPU has (the portable one, which is exact, included).
+    fn kernels() -> Vec<Kernel> {
+        Kernel::available().collect()
+    }
+
+    /// A dense grid over [lo, hi], the tanh branch point and its neighbours, and the saturation ends.
+    fn grid() -> Vec<f32> {
+        let mut v: Vec<f32> = (0..=200_000)
+            .map(|k| -40.0 + 80.0 * k as f32 / 200_000.0)
+            .collect();
+        for p in [
+            0.0f32, 0.625, -0.625, 1e-6, -1e-6, 1e-30, 87.0, -87.0, 200.0, -200.0,
+        ] {
+            let mut q = p;
+            for _ in 0..8 {
+                v.push(q);
+                q = f32::from_bits(q.to_bits() + 1);
+            }
+        }
+        // 3 past a multiple of 16 and of 8, so the masked tails run.
+        v.extend([0.3, -0.7, 2.5]);
+        v
+    }
+
+    #[test]
+    fn approximate_sigmoid_is_within_4e7_of_libm_on_every_kernel() {
+        let xs = grid();
+        for kernel in kernels() {
+            let mut v = xs.clone();
+            sigmoid_slice_approx(kernel, &mut v);
+            for (x, y) in xs.iter().zip(&v) {
+                let want = 1.0 / (1.0 + (-(*x as f64)).exp());
+                let err = (*y as f64 - want).abs();
+                assert!(
+                    err <= 4e-7 * want.max(1e-30) + 1e-38,
+                    "{kernel} sigmoid({x}) = {y}, libm {want}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn approximate_tanh_is_within_4e7_of_libm_on_every_kernel_and_odd_and_exact_at_zero() {
+        let xs = grid();
+        for kernel in kernels() {
+            let mut v = xs.clone();
+            tanh_slice_approx(kernel, &mut v);
+            for (x, y) in xs.iter().zip(&v) {
+                let want = (*x as f64).tanh();
+                let err = (*y as f64 - want).abs();
+                assert!(
+                    err <= 4e-7 * want.abs(),
+                    "{kernel} tanh({x}) = {y}, libm {want}"
+                );
+            }
+            let mut w: Vec<f32> = xs.iter().map(|x| -x).collect();
+            tanh_slice_approx(kernel, &mut w);
+            for ((x, y), z) in xs.iter().zip(&v).zip(&w) {
+                assert_eq!(*z, -*y, "{kernel}: tanh(−{x}) ≠ −tanh({x})");
+            }
+        }
+    }
+
+    #[test]
+    fn the_approximate_cell_step_stays_within_1e6_of_the_exact_one_and_writes_only_its_rows() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        for kernel in kernels() {
+            for h in [1usize, 5, 8, 16, 17, 100] {
+                let rows = 3;
+                let gates: Vec<f32> = (0..rows * 4 * h)
+                    .map(|_| rng.random_range(-6.0..6.0))
+                    .collect();
+                let bias: Vec<f32> = (0..4 * h).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let prev: Vec<f32> = (0..rows * h).map(|_| rng.random_range(-3.0..3.0)).collect();
+                for first in [true, false] {
+                    let c_prev = (!first).then_some(&prev[..]);
+                    let run = |approx: bool| {
+                        let mut g = gates.clone();
+                        // One sentinel past every output row, which neither step may touch.
+                        let (mut c, mut tc, mut hh) = (
+                            vec![9.0; rows * h + 1],
+                            vec![9.0; rows * h + 1],
+                            vec![9.0; rows * h + 1],
+                        );
+                        if approx {
+                            cell_forward_approx(
+                                kernel, &mut g, &bias, c_prev, &mut c, &mut tc, &mut hh, h,
+                            );
+                        } else {
+                            cell_forward_impl(&mut g, &bias, c_prev, &mut c, &mut tc, &mut hh, h);
+                        }
+                        (g, c, tc, hh)
+                    };
+                    let (a, b) = (run(true), run(false));
+                    for (name, x, y) in [
+                        ("gates", &a.0, &b.0),
+                        ("c", &a.1, &b.1),
+                        ("tanh c", &a.2, &b.2),
+                        ("h", &a.3, &b.3),
+                    ] {
+                        assert_eq!(x.len(), y.len());
+                        for (k, (p, q)) in x.iter().zip(y).enumerate() {
+                            assert!(
+                                (p - q).abs() <= 1e-6 * q.abs().max(1.0),
+                                "{kernel} h={h} {name}[{k}]: {p} vs {q}"
+                            );
+                        }
+                    }
+                    assert_eq!(a.1[rows * h], 9.0, "{kernel} h={h}: wrote past the cells");
+                    assert_eq!(
+                        a.3[rows * h],
+                        9.0,
+                        "{kernel} h={h}: wrote past the hidden state"
+                    );
+                }
+            }
+        }
+    }
+}
