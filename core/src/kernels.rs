@@ -893,7 +893,8 @@ mod tests {
 
     #[test]
     fn fma_kernels_sum_exactly_like_a_fused_reference_and_the_portable_one_like_an_unfused_one() {
-        // The fixed summation order makes training reproducible bit for bit across AVX2 and AVX-512 CPUs.
+        // The fixed summation order makes the products the same bit for bit on AVX2 and AVX-512 CPUs
+        // (the forward cell step's reciprocal estimates still differ between them: see `approx`).
         let mut checked = 0;
         for kernel in kernels() {
             for &(m, k, n) in &[(13, 600, 37), (32, 100, 400), (7, 3, 5)] {
