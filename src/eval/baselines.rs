@@ -276,28 +276,26 @@ impl WindowLogistic {
         let dim = d + 1;
         let mut theta = nalgebra::DVector::<f64>::zeros(dim);
         let mut iterations = 0;
+        // Each step's Hessian is Xsᵀ·Xs for the rows of [x, 1] scaled by √(p(1 − p)), one product.
+        let mut xs = nalgebra::DMatrix::<f64>::zeros(n, dim);
         for it in 0..50 {
             let mut grad = nalgebra::DVector::<f64>::zeros(dim);
-            let mut hess = nalgebra::DMatrix::<f64>::zeros(dim, dim);
             for k in 0..n {
                 let xi = &x[k * d..(k + 1) * d];
                 let z = theta[d] + xi.iter().zip(theta.iter()).map(|(a, w)| a * w).sum::<f64>();
                 let p = sigmoid(z);
                 let r = p - f64::from(u8::from(labels[k]));
-                let s = (p * (1.0 - p)).max(1e-12);
-                for a in 0..dim {
-                    let xa = if a < d { xi[a] } else { 1.0 };
+                let root = (p * (1.0 - p)).max(1e-12).sqrt();
+                for (a, &xa) in xi.iter().enumerate() {
                     grad[a] += r * xa;
-                    for bb in a..dim {
-                        let xb = if bb < d { xi[bb] } else { 1.0 };
-                        hess[(a, bb)] += s * xa * xb;
-                    }
+                    xs[(k, a)] = root * xa;
                 }
+                grad[d] += r;
+                xs[(k, d)] = root;
             }
+            // (`Mul` runs matrixmultiply's packed kernel; `tr_mul` is a dot product per entry.)
+            let mut hess = xs.transpose() * &xs;
             for a in 0..dim {
-                for bb in 0..a {
-                    hess[(a, bb)] = hess[(bb, a)];
-                }
                 if a < d {
                     grad[a] += Self::RIDGE * theta[a];
                     hess[(a, a)] += Self::RIDGE;
@@ -447,5 +445,57 @@ mod tests {
         assert!(m.iterations < 50);
         let again = WindowLogistic::fit(&windows, window, &labels);
         assert_eq!(m, again, "deterministic");
+    }
+
+    #[test]
+    fn the_window_logistic_stops_where_the_ridge_penalised_gradient_vanishes() {
+        // Newton's method with the right Hessian converges in a few steps; with a wrong one it stops
+        // at 50 steps short of the optimum, where this gradient is not zero.
+        let window = 6;
+        let mut state = 11u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 33) as f32) / (1u64 << 31) as f32
+        };
+        let (mut windows, mut labels) = (Vec::new(), Vec::new());
+        for _ in 0..400 {
+            let mut sum = 0.0;
+            for t in 0..window {
+                let (e, v) = (8.0 * next(), 30.0 * next());
+                sum += e * (t + 1) as f32 - 0.1 * v;
+                windows.extend_from_slice(&[0.0, 0.0, 0.0, e, 50.0, v, (t % 2) as f32]);
+            }
+            // Noisy labels, so that the data are not separable and the optimum is interior.
+            labels.push(sum + 20.0 * (next() - 0.5) > 70.0);
+        }
+        let m = WindowLogistic::fit(&windows, window, &labels);
+        let d = m.w.len();
+        let (mut gw, mut gb) = (vec![0.0f64; d], 0.0f64);
+        for (raw, &l) in windows.chunks_exact(window * N_FEATURES).zip(&labels) {
+            let xs: Vec<f64> = WindowLogistic::inputs(window, raw)
+                .zip(m.mean.iter().zip(&m.std))
+                .map(|(v, (mu, sd))| (v - mu) / sd)
+                .collect();
+            let r = m.probability(raw) - f64::from(u8::from(l));
+            for (g, x) in gw.iter_mut().zip(&xs) {
+                *g += r * x;
+            }
+            gb += r;
+        }
+        let norm = gw
+            .iter()
+            .zip(&m.w)
+            .map(|(g, w)| (g + WindowLogistic::RIDGE * w).powi(2))
+            .sum::<f64>()
+            + gb * gb;
+        assert!(
+            norm.sqrt() < 1e-6,
+            "gradient norm {} after {} steps",
+            norm.sqrt(),
+            m.iterations
+        );
+        assert!(m.iterations < 20, "{} Newton steps", m.iterations);
     }
 }
