@@ -1,8 +1,9 @@
 //! Inference cost per call for an H = 100, 30-sample model, in one run: the native engine on every kernel
 //! this CPU has (`native-avx512`, `native-avx2`, `native-portable`), tract, ONNX Runtime (feature `ort`
 //! with `ORT_DYLIB_PATH` set) and the plain-f64 reference forward, at batch 1, 30 and 64; then the shipped
-//! default model (the 5 × 16 committee) on the same engines at the same batch sizes. Criterion reports time per
-//! call and windows per second. Also times the batch sizes around the tract pad/single-window crossover
+//! default model (the 5 × 16 committee) on the same engines at the same batch sizes, and one session's
+//! decision on it per new sample, recomputing the window against the native stream (`session_default_model`,
+//! per kernel). Criterion reports time per call and windows per second. Also times the batch sizes around the tract pad/single-window crossover
 //! (`PAD_CROSSOVER`).
 //!
 //! `cargo bench -p iart-infer --bench inference [--features ort]`
@@ -67,6 +68,34 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| policy.predict(black_box(input)).expect("predict"))
             });
         }
+    }
+    group.finish();
+
+    // One session on the shipped model, one decision per new sample: the window recomputed (what the
+    // server does) against the stream that advances every window's state by the sample.
+    let mut group = c.benchmark_group("session_default_model");
+    group.throughput(Throughput::Elements(1));
+    for kernel in Kernel::available() {
+        let native = NativePolicy::from_bytes(
+            &shipped,
+            &std::fs::read(&shipped).expect("read the shipped model"),
+            kernel,
+        )
+        .expect("shipped model");
+        let window = &shipped_windows[..swl];
+        group.bench_function(BenchmarkId::new("recompute", kernel.name()), |b| {
+            b.iter(|| native.predict(black_box(window)).expect("predict"))
+        });
+        let mut stream = native.window_stream();
+        let mut t = 0usize;
+        group.bench_function(BenchmarkId::new("stream", kernel.name()), |b| {
+            b.iter(|| {
+                let k = t % (shipped_windows.len() / 7);
+                t += 1;
+                let sample: [f32; 7] = shipped_windows[k * 7..k * 7 + 7].try_into().expect("7");
+                stream.push(black_box(&sample))
+            })
+        });
     }
     group.finish();
 

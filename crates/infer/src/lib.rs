@@ -15,7 +15,7 @@ mod tract_backend;
 mod ort_backend;
 
 pub use self::native_backend::{
-    agreement, Agreement, NativePolicy, CHECK_WINDOWS, NATIVE_CHUNK, NATIVE_TOLERANCE,
+    agreement, Agreement, NativePolicy, NativeStream, CHECK_WINDOWS, NATIVE_CHUNK, NATIVE_TOLERANCE,
 };
 pub use self::tract_backend::{TractPolicy, PAD_CROSSOVER, TRACT_BATCH_SIZES};
 

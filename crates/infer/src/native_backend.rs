@@ -9,13 +9,14 @@
 //! both engines and refuses the native one when they disagree by more than [`NATIVE_TOLERANCE`].
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use iart_core::approx::cell_forward_approx;
 use iart_core::kernels::{self, Kernel};
 
 use iart_model::{
     self as model, policy_id, window_count, Backend, LstmWeights, ModelError, ModelMeta, Policy,
+    WindowStream,
 };
 use iart_model::{N_FEATURES, RC_INDEX};
 
@@ -31,14 +32,11 @@ pub struct NativePolicy {
     path: PathBuf,
     id: String,
     meta: ModelMeta,
-    kernel: Kernel,
-    /// Independent groups of hidden units (one for a dense model; one per member for a committee).
-    blocks: Vec<Block>,
+    /// The packed weights, shared with the model's [`NativeStream`]s (which do not count as sessions
+    /// sharing the policy).
+    engine: Arc<Engine>,
     /// Largest block's hidden size.
     widest: usize,
-    b_out: f32,
-    /// Per-feature upper clamp (`rc_max` for `rc`, `f32::MAX` elsewhere), mean and std.
-    clamp: [f32; N_FEATURES],
     /// Buffers of finished passes, reused by the next (one per concurrent caller).
     scratch: Mutex<Vec<Scratch>>,
 }
@@ -48,9 +46,27 @@ impl std::fmt::Debug for NativePolicy {
         f.debug_struct("NativePolicy")
             .field("path", &self.path)
             .field("id", &self.id)
-            .field("kernel", &self.kernel)
+            .field("kernel", &self.engine.kernel)
             .finish_non_exhaustive()
     }
+}
+
+/// What a forward pass reads: the kernel, the packed blocks and the input transform.
+struct Engine {
+    kernel: Kernel,
+    /// Independent groups of hidden units (one for a dense model; one per member for a committee).
+    blocks: Vec<Block>,
+    b_out: f32,
+    /// Per-feature upper clamp (`rc_max` for `rc`, `f32::MAX` elsewhere), mean and std.
+    clamp: [f32; N_FEATURES],
+    mean: [f32; N_FEATURES],
+    std: [f32; N_FEATURES],
+    /// Samples per window.
+    window: usize,
+    /// Largest block's hidden size.
+    widest: usize,
+    /// Buffers of finished streamed steps, reused by the next (one per concurrent stream).
+    lanes: Mutex<Vec<LaneScratch>>,
 }
 
 /// A group of hidden units whose recurrence never reads a unit outside the group: an LSTM of its own,
@@ -248,27 +264,35 @@ impl NativePolicy {
         let widest = blocks.iter().map(|b| b.h).max().unwrap_or(1);
         let mut clamp = [f32::MAX; N_FEATURES];
         clamp[RC_INDEX] = meta.rc_max;
+        let engine = Arc::new(Engine {
+            kernel,
+            blocks,
+            b_out: weights.b_out,
+            clamp,
+            mean: meta.mean,
+            std: meta.std,
+            window: meta.window,
+            widest,
+            lanes: Mutex::new(Vec::new()),
+        });
         NativePolicy {
             path: path.to_path_buf(),
             id,
             meta,
-            kernel,
-            blocks,
+            engine,
             widest,
-            b_out: weights.b_out,
-            clamp,
             scratch: Mutex::new(Vec::new()),
         }
     }
 
     /// Hidden sizes of the independent groups the engine runs (one entry for a dense model).
     pub fn block_sizes(&self) -> Vec<usize> {
-        self.blocks.iter().map(|b| b.h).collect()
+        self.engine.blocks.iter().map(|b| b.h).collect()
     }
 
     /// The kernel its products run on.
     pub fn kernel(&self) -> Kernel {
-        self.kernel
+        self.engine.kernel
     }
 
     /// `Ok(agreement)` when this engine agrees with `reference` (the same file on tract) to within
@@ -296,12 +320,13 @@ impl NativePolicy {
                 let src = &windows[j * win + t * N_FEATURES..j * win + (t + 1) * N_FEATURES];
                 let dst = &mut s.xn[(t * b + j) * N_FEATURES..(t * b + j + 1) * N_FEATURES];
                 for f in 0..N_FEATURES {
-                    dst[f] = (src[f].min(self.clamp[f]) - self.meta.mean[f]) / self.meta.std[f];
+                    dst[f] =
+                        (src[f].min(self.engine.clamp[f]) - self.meta.mean[f]) / self.meta.std[f];
                 }
             }
         }
-        s.z[..b].fill(self.b_out);
-        for block in &self.blocks {
+        s.z[..b].fill(self.engine.b_out);
+        for block in &self.engine.blocks {
             self.run_block(block, s, b);
         }
         out.extend(s.z[..b].iter().map(|z| 1.0 / (1.0 + (-z).exp())));
@@ -323,7 +348,7 @@ impl NativePolicy {
                 }
             }
             kernels::gemm_packed_with(
-                self.kernel,
+                self.engine.kernel,
                 b,
                 k,
                 g4,
@@ -343,7 +368,7 @@ impl NativePolicy {
                 (&cur[0], &mut prev[0])
             };
             cell_forward_approx(
-                self.kernel,
+                self.engine.kernel,
                 &mut s.gates[..b * g4],
                 &block.bias,
                 (t > 0).then(|| &c_prev[..b * h]),
@@ -360,9 +385,159 @@ impl NativePolicy {
     }
 }
 
+/// One block's recurrent state in a [`NativeStream`]: a row per lane.
+struct LaneState {
+    /// `[T, h]` hidden states.
+    hid: Vec<f32>,
+    /// `[T, h]` cell states.
+    cell: Vec<f32>,
+}
+
+/// The buffers of one streamed step, shared by every stream of the model (only the recurrent state
+/// is a session's own, so that many sessions' state stays small).
+struct LaneScratch {
+    /// `[T, 7 + h]`: the sample, then each lane's previous hidden state.
+    a: Vec<f32>,
+    /// `[T, 4h]` gate pre-activations.
+    gates: Vec<f32>,
+    /// `[T, h]` the new cell states, copied into the session's state.
+    cell: Vec<f32>,
+    /// `[T, h]` tanh of the cell state (written by the cell step, unused).
+    tcell: Vec<f32>,
+}
+
+impl LaneScratch {
+    fn new(engine: &Engine) -> Self {
+        let (t, h) = (engine.window, engine.widest);
+        LaneScratch {
+            a: vec![0.0; t * (N_FEATURES + h)],
+            gates: vec![0.0; t * 4 * h],
+            cell: vec![0.0; t * h],
+            tcell: vec![0.0; t * h],
+        }
+    }
+}
+
+/// A session's windows on the native engine, advanced one sample at a time: `T` lanes, lane `l`
+/// holding the LSTM state of the window that started at the last sample `s ≡ l (mod T)`, all advanced
+/// by each new sample as one `T`-row product. A window's lane starts from zero and reads the same
+/// samples in the same order as [`Policy::predict`] would, so the probabilities are the same bit for
+/// bit, at the arithmetic of recomputing the window and the cost per row of a `T`-window batch. The
+/// session keeps only the lanes' hidden and cell states; the step's buffers come from the model.
+pub struct NativeStream {
+    engine: Arc<Engine>,
+    /// Samples pushed so far.
+    pushed: usize,
+    blocks: Vec<LaneState>,
+}
+
+impl NativeStream {
+    /// Feeds one raw sample (`[ex, ey, ez, e, rc, v, is_track]`); once `T` samples are in, returns
+    /// P(assist) for the window of the last `T`.
+    pub fn push(&mut self, sample: &[f32; N_FEATURES]) -> Option<f32> {
+        let p = &*self.engine;
+        let t_len = p.window;
+        let mut xn = [0.0f32; N_FEATURES];
+        for f in 0..N_FEATURES {
+            xn[f] = (sample[f].min(p.clamp[f]) - p.mean[f]) / p.std[f];
+        }
+        let t = self.pushed;
+        // The lane whose window starts with this sample, and the one whose window it completes.
+        let (start, done) = (t % t_len, (t + 1) % t_len);
+        let taken = p.lanes.lock().ok().and_then(|mut v| v.pop());
+        let mut sc = taken.unwrap_or_else(|| LaneScratch::new(p));
+        for (block, st) in p.blocks.iter().zip(&mut self.blocks) {
+            let h = block.h;
+            let (k, g4) = (N_FEATURES + h, 4 * h);
+            // The starting lane begins from zero hidden and cell states (as `predict` at t = 0).
+            st.hid[start * h..(start + 1) * h].fill(0.0);
+            st.cell[start * h..(start + 1) * h].fill(0.0);
+            for j in 0..t_len {
+                let row = &mut sc.a[j * k..(j + 1) * k];
+                row[..N_FEATURES].copy_from_slice(&xn);
+                row[N_FEATURES..].copy_from_slice(&st.hid[j * h..(j + 1) * h]);
+            }
+            kernels::gemm_packed_with(
+                p.kernel,
+                t_len,
+                k,
+                g4,
+                &sc.a,
+                k,
+                1,
+                8 * k,
+                &block.packed,
+                false,
+                &mut sc.gates,
+                g4,
+            );
+            cell_forward_approx(
+                p.kernel,
+                &mut sc.gates[..t_len * g4],
+                &block.bias,
+                Some(&st.cell),
+                &mut sc.cell[..t_len * h],
+                &mut sc.tcell[..t_len * h],
+                &mut st.hid,
+                h,
+            );
+            st.cell.copy_from_slice(&sc.cell[..t_len * h]);
+        }
+        if let Ok(mut v) = p.lanes.lock() {
+            v.push(sc);
+        }
+        self.pushed += 1;
+        if self.pushed < t_len {
+            return None;
+        }
+        let mut z = p.b_out;
+        for (block, st) in p.blocks.iter().zip(&self.blocks) {
+            let h = block.h;
+            let hj = &st.hid[done * h..(done + 1) * h];
+            z += hj.iter().zip(&block.w_out).map(|(a, w)| a * w).sum::<f32>();
+        }
+        Some(1.0 / (1.0 + (-z).exp()))
+    }
+
+    /// Samples pushed since the stream began.
+    pub fn pushed(&self) -> usize {
+        self.pushed
+    }
+}
+
+impl NativePolicy {
+    /// A stream of windows over this model (see [`NativeStream`]); allocates its `T`-lane state once.
+    pub fn window_stream(&self) -> NativeStream {
+        let t_len = self.meta.window;
+        NativeStream {
+            engine: self.engine.clone(),
+            pushed: 0,
+            blocks: self
+                .engine
+                .blocks
+                .iter()
+                .map(|block| LaneState {
+                    hid: vec![0.0; t_len * block.h],
+                    cell: vec![0.0; t_len * block.h],
+                })
+                .collect(),
+        }
+    }
+}
+
+impl WindowStream for NativeStream {
+    fn push(&mut self, sample: &[f32; N_FEATURES]) -> Option<f32> {
+        NativeStream::push(self, sample)
+    }
+}
+
 impl Policy for NativePolicy {
     fn meta(&self) -> &ModelMeta {
         &self.meta
+    }
+
+    fn stream(self: Arc<Self>) -> Option<Box<dyn WindowStream>> {
+        Some(Box::new(self.window_stream()))
     }
 
     fn id(&self) -> &str {

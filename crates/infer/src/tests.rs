@@ -268,3 +268,53 @@ fn the_shipped_committee_runs_as_its_five_members_and_agrees_with_tract() {
     let a = native.checked(&tract).unwrap();
     assert_eq!(a.decision_flips, 0, "{a:?}");
 }
+
+#[test]
+fn a_stream_gives_each_sliding_window_the_probability_predict_gives_it_bit_for_bit() {
+    // A committee (block-diagonal recurrence) and a dense model, on every kernel the CPU has.
+    let (h, members) = (24usize, 3usize);
+    let mut committee = LstmWeights::random(h, 0.4, 41);
+    let size = h / members;
+    for row in 0..4 * h {
+        for k in 0..h {
+            if (row % h) / size != k / size {
+                committee.r[row * h + k] = 0.0;
+            }
+        }
+    }
+    for (weights, meta) in [
+        (committee, synthetic_meta(h, 41)),
+        (LstmWeights::random(8, 0.4, 42), synthetic_meta(8, 42)),
+    ] {
+        let t_len = meta.window;
+        let n = 3 * t_len + 7;
+        // One long session: consecutive samples of synthetic windows.
+        let samples = synthetic_windows(n.div_ceil(t_len), t_len, 43);
+        let samples = &samples[..n * 7];
+        for kernel in iart_core::kernels::Kernel::available() {
+            let native = NativePolicy::from_parts(
+                Path::new("s.onnx"),
+                "s@0".into(),
+                &weights,
+                meta.clone(),
+                kernel,
+            );
+            let mut stream = native.window_stream();
+            for t in 0..n {
+                let sample: [f32; 7] = samples[t * 7..t * 7 + 7].try_into().unwrap();
+                let got = stream.push(&sample);
+                if t + 1 < t_len {
+                    assert_eq!(
+                        got, None,
+                        "{kernel}: a decision before the window is full (t = {t})"
+                    );
+                    continue;
+                }
+                let window = &samples[(t + 1 - t_len) * 7..(t + 1) * 7];
+                let want = native.predict(window).unwrap()[0];
+                assert_eq!(got, Some(want), "{kernel} h={} t={t}", weights.hidden);
+            }
+            assert_eq!(stream.pushed(), n);
+        }
+    }
+}

@@ -175,6 +175,19 @@ pub trait Policy: Send + Sync {
     /// clamps it). Returns n probabilities. Any n ≥ 1 (chunked/padded internally to the backend's
     /// batch sizes); an empty slice gives an empty vector.
     fn predict(&self, windows: &[f32]) -> Result<Vec<f32>, ModelError>;
+    /// A session's own stream of windows, scored one new sample at a time from the state the engine
+    /// kept (the native engine's [`WindowStream`]), for engines that have one; `None` for the others.
+    /// Its probabilities are [`Policy::predict`]'s on the same windows.
+    fn stream(self: std::sync::Arc<Self>) -> Option<Box<dyn WindowStream>> {
+        None
+    }
+}
+
+/// A session's sliding windows over one model, fed one sample at a time (see [`Policy::stream`]).
+pub trait WindowStream: Send {
+    /// Feeds one raw sample (`[ex, ey, ez, e, rc, v, is_track]`); once a whole window is in, returns
+    /// P(assist) for the last `window` samples.
+    fn push(&mut self, sample: &[f32; N_FEATURES]) -> Option<f32>;
 }
 
 /// Which inference engine runs a model.

@@ -26,6 +26,7 @@ use super::Shared;
 use iart_data::layout::validate_patient;
 use iart_data::recording::{Ended, Row, Sidecar};
 use iart_data::time::rfc3339;
+use iart_model::WindowStream;
 
 /// How long a closing connection waits for the peer to close after our last frame.
 const LINGER: Duration = Duration::from_millis(500);
@@ -110,6 +111,8 @@ struct Active {
     opened: Instant,
     /// STATEs answered with ERROR 8.
     model_failures: u64,
+    /// The model's stream of this session's windows, when it has one ([`ModelHandle::stream`]).
+    stream: Option<Box<dyn WindowStream>>,
 }
 
 /// Sends fatal ERROR 7 to a connection beyond the session limit and closes it.
@@ -450,6 +453,7 @@ async fn open(
         rate_hz: meta.rate_hz,
         threshold: meta.threshold,
     };
+    let stream = model.stream();
     let active = Active {
         session: Session::new(mode, meta.window, meta.threshold, meta.rc_max),
         model,
@@ -458,6 +462,7 @@ async fn open(
         patient: h.patient.clone(),
         opened: Instant::now(),
         model_failures: 0,
+        stream,
     };
     Ok((active, welcome))
 }
@@ -468,15 +473,33 @@ async fn on_state(a: &mut Active, s: &State) -> std::io::Result<Message> {
         Ok(acc) => acc,
         Err(rej) => return Ok(Message::Error(ErrorMsg::new(rej.code, s.seq, rej.message))),
     };
-    let (decision, failure) = match accepted {
-        Accepted::NoModel => (a.session.decide(s, None), None),
-        Accepted::NeedsModel(window) => match a.model.infer(window).await {
-            Ok(p) => (a.session.decide(s, Some(p)), None),
+    // A streamed session feeds every accepted sample to its stream, which answers once the window is
+    // full, as the session's own window does; after a panic the window is scored from scratch instead.
+    let streamed = match a.stream.as_mut() {
+        Some(stream) => match a.model.push_stream(stream.as_mut(), &s.features) {
+            Ok(p) => p.map(Ok),
             Err(e) => {
-                a.model_failures += 1;
-                (a.session.decide(s, None), Some(e))
+                a.stream = None;
+                Some(Err(e))
             }
         },
+        None => None,
+    };
+    let (decision, failure) = match accepted {
+        Accepted::NoModel => (a.session.decide(s, None), None),
+        Accepted::NeedsModel(window) => {
+            let p = match streamed {
+                Some(p) => p,
+                None => a.model.infer(window).await,
+            };
+            match p {
+                Ok(p) => (a.session.decide(s, Some(p)), None),
+                Err(e) => {
+                    a.model_failures += 1;
+                    (a.session.decide(s, None), Some(e))
+                }
+            }
+        }
     };
     if let Some(rec) = a.rec.as_mut() {
         rec.push(&Row::of_state(s).answered_by(&decision))?;

@@ -20,7 +20,7 @@ use tracing::{debug, error, info};
 
 use iart_data::layout::{resolve_with, Resolved, EMBEDDED_DEFAULT};
 use iart_infer::load_policy_bytes;
-use iart_model::{Backend, ModelMeta, Policy};
+use iart_model::{Backend, ModelMeta, Policy, WindowStream};
 
 /// One window to score, the model to score it on, and where to send the answer.
 struct Request {
@@ -135,6 +135,34 @@ impl ModelHandle {
         // The cache holds one reference and every session's handle one more.
         let sharing = Arc::strong_count(&self.inner.policy).saturating_sub(1);
         sharing <= INLINE_MAX_SHARING && self.inner.policy.backend() == Backend::Native
+    }
+
+    /// A stream of a new session's windows ([`Policy::stream`]) when the model is scored on the
+    /// session's task (a native model at most [`INLINE_MAX_SHARING`] sessions share): each decision then
+    /// advances the state the engine kept by the new sample, as one batch of the window's overlapping
+    /// windows, instead of recomputing the window. `None` otherwise: the pool batches across sessions.
+    pub fn stream(&self) -> Option<Box<dyn WindowStream>> {
+        if self.scores_inline() {
+            self.inner.policy.clone().stream()
+        } else {
+            None
+        }
+    }
+
+    /// Feeds one accepted sample to the session's `stream`: P(assist) once its window is full, or the
+    /// message of a panic (logged), after which the caller should drop the stream.
+    pub fn push_stream(
+        &self,
+        stream: &mut dyn WindowStream,
+        sample: &[f32; 7],
+    ) -> Result<Option<f32>, String> {
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stream.push(sample))).map_err(
+            |_| {
+                let msg = "model panicked during a streamed step".to_string();
+                error!(model = self.id(), "inference failed: {msg}");
+                msg
+            },
+        )
     }
 
     /// Scores one window. A native model (tens of µs) that at most [`INLINE_MAX_SHARING`] sessions share,
@@ -647,6 +675,46 @@ mod cache_tests {
         assert_eq!(more[0].infer(w.clone()).await.unwrap(), want);
         drop(more);
         assert!(first.scores_inline(), "the others closed");
+    }
+
+    #[tokio::test]
+    async fn a_session_on_a_native_model_few_share_streams_its_windows_and_the_stream_agrees_with_predict(
+    ) {
+        let d = tempfile::tempdir().unwrap();
+        let path = write_model(d.path(), "s.onnx", 9);
+        let cache = ModelCache::new(d.path().into(), Backend::Native, 64, 1);
+        let first = cache.load(resolved(&path)).await.unwrap();
+        let mut stream = first
+            .stream()
+            .expect("a native model one session uses streams");
+        // Streams do not count as sessions sharing the model.
+        assert!(first.scores_inline());
+        let t_len = first.meta().window;
+        let samples = synthetic_windows(3, t_len, 4);
+        for t in 0..3 * t_len {
+            let sample: [f32; 7] = samples[t * 7..t * 7 + 7].try_into().unwrap();
+            let got = first.push_stream(stream.as_mut(), &sample).unwrap();
+            if t + 1 >= t_len {
+                let window = samples[(t + 1 - t_len) * 7..(t + 1) * 7].to_vec();
+                assert_eq!(got, Some(first.infer(window).await.unwrap()), "t = {t}");
+            } else {
+                assert_eq!(got, None, "t = {t}");
+            }
+        }
+        // Widely shared: no stream, the pool batches.
+        let mut more = Vec::new();
+        for _ in 0..INLINE_MAX_SHARING {
+            more.push(cache.load(resolved(&path)).await.unwrap());
+        }
+        assert!(more[0].stream().is_none());
+        // tract has no stream.
+        let tract = ModelCache::new(d.path().into(), Backend::Tract, 64, 1);
+        assert!(tract
+            .load(resolved(&path))
+            .await
+            .unwrap()
+            .stream()
+            .is_none());
     }
 
     #[tokio::test]
