@@ -404,18 +404,22 @@ mod tests {
         assert!(acc_t < 300, "{acc_t}");
     }
 
+    /// Uniform draws in [0, 1) from a 64-bit LCG seeded with `state` (the same sequence every run).
+    fn uniform(mut state: u64) -> impl FnMut() -> f32 {
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 33) as f32) / (1u64 << 31) as f32
+        }
+    }
+
     #[test]
     fn the_window_logistic_learns_a_rule_on_the_error_history_that_one_sample_cannot_show() {
         // Label: the error was above 5 mm one second ago (lag 0 of a 4-sample window); the current
         // error is independent noise, so no instantaneous rule can do it.
         let window = 4;
-        let mut rng_state = 7u64;
-        let mut next = || {
-            rng_state = rng_state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((rng_state >> 33) as f32) / (1u64 << 31) as f32
-        };
+        let mut next = uniform(7);
         let mut windows = Vec::new();
         let mut labels = Vec::new();
         for _ in 0..600 {
@@ -452,13 +456,7 @@ mod tests {
         // Newton's method with the right Hessian converges in a few steps; with a wrong one it stops
         // at 50 steps short of the optimum, where this gradient is not zero.
         let window = 6;
-        let mut state = 11u64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 33) as f32) / (1u64 << 31) as f32
-        };
+        let mut next = uniform(11);
         let (mut windows, mut labels) = (Vec::new(), Vec::new());
         for _ in 0..400 {
             let mut sum = 0.0;

@@ -35,8 +35,6 @@ pub struct NativePolicy {
     /// The packed weights, shared with the model's [`NativeStream`]s (which do not count as sessions
     /// sharing the policy).
     engine: Arc<Engine>,
-    /// Largest block's hidden size.
-    widest: usize,
     /// Buffers of finished passes, reused by the next (one per concurrent caller).
     scratch: Mutex<Vec<Scratch>>,
 }
@@ -67,6 +65,63 @@ struct Engine {
     widest: usize,
     /// Buffers of finished streamed steps, reused by the next (one per concurrent stream).
     lanes: Mutex<Vec<LaneScratch>>,
+}
+
+impl Engine {
+    /// `raw` (`[ex, ey, ez, e, rc, v, is_track]`) clamped and normalised into `out`, as the graph does.
+    fn normalise(&self, raw: &[f32], out: &mut [f32]) {
+        for f in 0..N_FEATURES {
+            out[f] = (raw[f].min(self.clamp[f]) - self.mean[f]) / self.std[f];
+        }
+    }
+
+    /// One time step of `block` for `rows` rows: `a` holds each row's `[x_t, h_{t−1}]` (`rows × (7 + h)`),
+    /// `c_prev` the previous cells (`None`: zeros); writes the gates, the new cells `c_cur`, their tanh
+    /// and the new hidden states `hid`.
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &self,
+        block: &Block,
+        rows: usize,
+        a: &[f32],
+        gates: &mut [f32],
+        c_prev: Option<&[f32]>,
+        c_cur: &mut [f32],
+        tcell: &mut [f32],
+        hid: &mut [f32],
+    ) {
+        let h = block.h;
+        let (k, g4) = (N_FEATURES + h, 4 * h);
+        kernels::gemm_packed_with(
+            self.kernel,
+            rows,
+            k,
+            g4,
+            a,
+            k,
+            1,
+            8 * k,
+            &block.packed,
+            false,
+            gates,
+            g4,
+        );
+        cell_forward_approx(
+            self.kernel,
+            &mut gates[..rows * g4],
+            &block.bias,
+            c_prev.map(|c| &c[..rows * h]),
+            &mut c_cur[..rows * h],
+            &mut tcell[..rows * h],
+            &mut hid[..rows * h],
+            h,
+        );
+    }
+}
+
+/// P(assist) from the summed logit.
+fn probability(z: f32) -> f32 {
+    1.0 / (1.0 + (-z).exp())
 }
 
 /// A group of hidden units whose recurrence never reads a unit outside the group: an LSTM of its own,
@@ -118,6 +173,11 @@ fn unit_groups(weights: &LstmWeights) -> Vec<Vec<usize>> {
 }
 
 impl Block {
+    /// This block's term of the logit for one row's hidden state `hj`.
+    fn readout(&self, hj: &[f32]) -> f32 {
+        hj.iter().zip(&self.w_out).map(|(a, w)| a * w).sum::<f32>()
+    }
+
     fn new(weights: &LstmWeights, units: &[usize]) -> Self {
         let (hh, ni, hb) = (weights.hidden, weights.input, units.len());
         let (k, g4) = (ni + hb, 4 * hb);
@@ -280,7 +340,6 @@ impl NativePolicy {
             id,
             meta,
             engine,
-            widest,
             scratch: Mutex::new(Vec::new()),
         }
     }
@@ -319,23 +378,20 @@ impl NativePolicy {
             for j in 0..b {
                 let src = &windows[j * win + t * N_FEATURES..j * win + (t + 1) * N_FEATURES];
                 let dst = &mut s.xn[(t * b + j) * N_FEATURES..(t * b + j + 1) * N_FEATURES];
-                for f in 0..N_FEATURES {
-                    dst[f] =
-                        (src[f].min(self.engine.clamp[f]) - self.meta.mean[f]) / self.meta.std[f];
-                }
+                self.engine.normalise(src, dst);
             }
         }
         s.z[..b].fill(self.engine.b_out);
         for block in &self.engine.blocks {
             self.run_block(block, s, b);
         }
-        out.extend(s.z[..b].iter().map(|z| 1.0 / (1.0 + (-z).exp())));
+        out.extend(s.z[..b].iter().map(|&z| probability(z)));
     }
 
     /// Runs one block over the normalised windows in `s.xn` and adds its read-out to `s.z`.
     fn run_block(&self, block: &Block, s: &mut Scratch, b: usize) {
         let h = block.h;
-        let (k, g4) = (N_FEATURES + h, 4 * h);
+        let k = N_FEATURES + h;
         for t in 0..self.meta.window {
             for j in 0..b {
                 let row = &mut s.a[j * k..(j + 1) * k];
@@ -347,40 +403,25 @@ impl NativePolicy {
                     row[N_FEATURES..].copy_from_slice(&s.hid[j * h..(j + 1) * h]);
                 }
             }
-            kernels::gemm_packed_with(
-                self.engine.kernel,
-                b,
-                k,
-                g4,
-                &s.a,
-                k,
-                1,
-                8 * k,
-                &block.packed,
-                false,
-                &mut s.gates,
-                g4,
-            );
             let (prev, cur) = s.cell.split_at_mut(1);
             let (c_prev, c_cur) = if t % 2 == 0 {
                 (&prev[0], &mut cur[0])
             } else {
                 (&cur[0], &mut prev[0])
             };
-            cell_forward_approx(
-                self.engine.kernel,
-                &mut s.gates[..b * g4],
-                &block.bias,
-                (t > 0).then(|| &c_prev[..b * h]),
-                &mut c_cur[..b * h],
-                &mut s.tcell[..b * h],
-                &mut s.hid[..b * h],
-                h,
+            self.engine.step(
+                block,
+                b,
+                &s.a,
+                &mut s.gates,
+                (t > 0).then_some(&c_prev[..]),
+                c_cur,
+                &mut s.tcell,
+                &mut s.hid,
             );
         }
         for (j, z) in s.z[..b].iter_mut().enumerate() {
-            let hj = &s.hid[j * h..(j + 1) * h];
-            *z += hj.iter().zip(&block.w_out).map(|(a, w)| a * w).sum::<f32>();
+            *z += block.readout(&s.hid[j * h..(j + 1) * h]);
         }
     }
 }
@@ -438,9 +479,7 @@ impl NativeStream {
         let p = &*self.engine;
         let t_len = p.window;
         let mut xn = [0.0f32; N_FEATURES];
-        for f in 0..N_FEATURES {
-            xn[f] = (sample[f].min(p.clamp[f]) - p.mean[f]) / p.std[f];
-        }
+        p.normalise(sample, &mut xn);
         let t = self.pushed;
         // The lane whose window starts with this sample, and the one whose window it completes.
         let (start, done) = (t % t_len, (t + 1) % t_len);
@@ -448,7 +487,7 @@ impl NativeStream {
         let mut sc = taken.unwrap_or_else(|| LaneScratch::new(p));
         for (block, st) in p.blocks.iter().zip(&mut self.blocks) {
             let h = block.h;
-            let (k, g4) = (N_FEATURES + h, 4 * h);
+            let k = N_FEATURES + h;
             // The starting lane begins from zero hidden and cell states (as `predict` at t = 0).
             st.hid[start * h..(start + 1) * h].fill(0.0);
             st.cell[start * h..(start + 1) * h].fill(0.0);
@@ -457,29 +496,15 @@ impl NativeStream {
                 row[..N_FEATURES].copy_from_slice(&xn);
                 row[N_FEATURES..].copy_from_slice(&st.hid[j * h..(j + 1) * h]);
             }
-            kernels::gemm_packed_with(
-                p.kernel,
+            p.step(
+                block,
                 t_len,
-                k,
-                g4,
                 &sc.a,
-                k,
-                1,
-                8 * k,
-                &block.packed,
-                false,
                 &mut sc.gates,
-                g4,
-            );
-            cell_forward_approx(
-                p.kernel,
-                &mut sc.gates[..t_len * g4],
-                &block.bias,
                 Some(&st.cell),
-                &mut sc.cell[..t_len * h],
-                &mut sc.tcell[..t_len * h],
+                &mut sc.cell,
+                &mut sc.tcell,
                 &mut st.hid,
-                h,
             );
             st.cell.copy_from_slice(&sc.cell[..t_len * h]);
         }
@@ -492,11 +517,9 @@ impl NativeStream {
         }
         let mut z = p.b_out;
         for (block, st) in p.blocks.iter().zip(&self.blocks) {
-            let h = block.h;
-            let hj = &st.hid[done * h..(done + 1) * h];
-            z += hj.iter().zip(&block.w_out).map(|(a, w)| a * w).sum::<f32>();
+            z += block.readout(&st.hid[done * block.h..(done + 1) * block.h]);
         }
-        Some(1.0 / (1.0 + (-z).exp()))
+        Some(probability(z))
     }
 
     /// Samples pushed since the stream began.
@@ -555,7 +578,7 @@ impl Policy for NativePolicy {
             return Ok(out);
         }
         let taken = self.scratch.lock().ok().and_then(|mut v| v.pop());
-        let mut s = taken.unwrap_or_else(|| Scratch::new(self.widest, self.meta.window));
+        let mut s = taken.unwrap_or_else(|| Scratch::new(self.engine.widest, self.meta.window));
         let win = self.meta.window_len();
         for chunk in windows.chunks(NATIVE_CHUNK * win) {
             self.pass(&mut s, chunk, chunk.len() / win, &mut out);

@@ -212,10 +212,10 @@ fn a_native_engine_that_disagrees_with_tract_is_refused_with_the_figures() {
     );
 }
 
-#[test]
-fn a_block_diagonal_recurrence_runs_as_separate_members_and_still_matches_the_reference() {
-    let (h, members) = (24usize, 3usize);
-    let mut weights = LstmWeights::random(h, 0.4, 31);
+/// Random weights of `h` units whose recurrence is block-diagonal in `members` equal groups, as a
+/// committee folded into one graph.
+fn committee_weights(h: usize, members: usize, seed: u64) -> LstmWeights {
+    let mut weights = LstmWeights::random(h, 0.4, seed);
     let size = h / members;
     for row in 0..4 * h {
         for k in 0..h {
@@ -224,6 +224,14 @@ fn a_block_diagonal_recurrence_runs_as_separate_members_and_still_matches_the_re
             }
         }
     }
+    weights
+}
+
+#[test]
+fn a_block_diagonal_recurrence_runs_as_separate_members_and_still_matches_the_reference() {
+    let (h, members) = (24usize, 3usize);
+    let weights = committee_weights(h, members, 31);
+    let size = h / members;
     let meta = synthetic_meta(h, 31);
     let windows = synthetic_windows(20, meta.window, 31);
     for kernel in iart_core::kernels::Kernel::available() {
@@ -272,18 +280,9 @@ fn the_shipped_committee_runs_as_its_five_members_and_agrees_with_tract() {
 #[test]
 fn a_stream_gives_each_sliding_window_the_probability_predict_gives_it_bit_for_bit() {
     // A committee (block-diagonal recurrence) and a dense model, on every kernel the CPU has.
-    let (h, members) = (24usize, 3usize);
-    let mut committee = LstmWeights::random(h, 0.4, 41);
-    let size = h / members;
-    for row in 0..4 * h {
-        for k in 0..h {
-            if (row % h) / size != k / size {
-                committee.r[row * h + k] = 0.0;
-            }
-        }
-    }
+    let h = 24usize;
     for (weights, meta) in [
-        (committee, synthetic_meta(h, 41)),
+        (committee_weights(h, 3, 41), synthetic_meta(h, 41)),
         (LstmWeights::random(8, 0.4, 42), synthetic_meta(8, 42)),
     ] {
         let t_len = meta.window;

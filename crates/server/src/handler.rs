@@ -487,10 +487,10 @@ async fn on_state(a: &mut Active, s: &State) -> std::io::Result<Message> {
     };
     let (decision, failure) = match accepted {
         Accepted::NoModel => (a.session.decide(s, None), None),
-        Accepted::NeedsModel(window) => {
+        Accepted::NeedsModel => {
             let p = match streamed {
                 Some(p) => p,
-                None => a.model.infer(window).await,
+                None => a.model.infer(a.session.window().to_vec()).await,
             };
             match p {
                 Ok(p) => (a.session.decide(s, Some(p)), None),

@@ -141,11 +141,11 @@ impl Window {
 }
 
 /// What [`Session::accept`] asks of its caller for an accepted STATE.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Accepted {
-    /// The window is full: run the model on these `window × 7` floats (oldest first), then call
-    /// [`Session::decide`] with the probability.
-    NeedsModel(Vec<f32>),
+    /// The window is full: run the model on it ([`Session::window`]'s floats, oldest first, or a stream
+    /// fed every accepted sample), then call [`Session::decide`] with the probability.
+    NeedsModel,
     /// The window is not full yet: call [`Session::decide`] with `None`.
     NoModel,
 }
@@ -219,7 +219,7 @@ impl Session {
             }
         }
         if self.window.is_full() {
-            Ok(Accepted::NeedsModel(self.window.to_vec()))
+            Ok(Accepted::NeedsModel)
         } else {
             Ok(Accepted::NoModel)
         }
@@ -290,7 +290,7 @@ mod tests {
         states
             .iter()
             .map(|s| match sess.accept(s).expect("accepted") {
-                Accepted::NeedsModel(_) => sess.decide(s, Some(p_of(s.seq))),
+                Accepted::NeedsModel => sess.decide(s, Some(p_of(s.seq))),
                 Accepted::NoModel => sess.decide(s, None),
             })
             .collect()
@@ -357,7 +357,7 @@ mod tests {
         );
         // label 1 of the rejected STATE did not switch the therapist off
         let s6 = st(6, 0);
-        assert!(matches!(sess.accept(&s6).unwrap(), Accepted::NeedsModel(_)));
+        assert!(matches!(sess.accept(&s6).unwrap(), Accepted::NeedsModel));
         assert_eq!(sess.decide(&s6, Some(0.0)).assist, 1);
         assert_eq!(
             sess.accept(&st(6, 0)).unwrap_err().code,

@@ -310,6 +310,8 @@ pub fn forward<'w>(params: &[f32], ws: &'w mut Workspace, batch: usize) -> &'w [
     let p = Grads::of(d, params);
     let b = batch;
     let rows = t_len * b;
+    // The cell step's fast path follows the workspace's kernel (the process's one for matrixmultiply).
+    let cell_kernel = ws.kernel.unwrap_or_else(kernels::kernel);
     // G = X·Wᵀ for every (t, j) at once.
     if let Some(kern) = ws.kernel {
         kernels::pack_panels(p.w, i_len, g4, 1, i_len, &mut ws.w_fwd);
@@ -364,8 +366,7 @@ pub fn forward<'w>(params: &[f32], ws: &'w mut Workspace, batch: usize) -> &'w [
         let ct = &mut c_rest[..b * h];
         let tct = &mut ws.tcell[t * b * h..(t + 1) * b * h];
         let ht = &mut ws.hid[t * b * h..(t + 1) * b * h];
-        let kern = ws.kernel.unwrap_or_else(kernels::kernel);
-        cell_forward_approx(kern, gt, p.b, c_prev, ct, tct, ht, h);
+        cell_forward_approx(cell_kernel, gt, p.b, c_prev, ct, tct, ht, h);
     }
     let last = &ws.hid[(t_len - 1) * b * h..t_len * b * h];
     for j in 0..b {
