@@ -78,6 +78,10 @@ pub struct ServeArgs {
     /// Inference worker threads, shared by every model (default: one per core).
     #[arg(long, default_value_t = iart_server::models::default_inference_threads())]
     pub inference_threads: usize,
+    /// Models loaded at once when patients connect, at a lower scheduling priority than the sessions
+    /// (default: one per core).
+    #[arg(long, default_value_t = iart_server::models::default_load_threads())]
+    pub load_threads: usize,
     /// Most megabytes of model files kept loaded; the least recently used model is released first (a
     /// session using it keeps it).
     #[arg(long, default_value_t = iart_server::models::DEFAULT_CACHE_BYTES >> 20)]
@@ -135,6 +139,7 @@ impl ServeArgs {
             self.inference_threads >= 1,
             "--inference-threads must be at least 1"
         );
+        anyhow::ensure!(self.load_threads >= 1, "--load-threads must be at least 1");
         Ok(ServerConfig {
             models_dir: self.models.clone(),
             data_dir: self.data.clone(),
@@ -145,6 +150,7 @@ impl ServeArgs {
             backend: self.backend,
             max_batch: self.max_batch,
             inference_threads: self.inference_threads,
+            load_threads: self.load_threads,
             model_cache_bytes: self.model_cache_mb << 20,
             embedded_default: !self.no_embedded_default,
             tls,

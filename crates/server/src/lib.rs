@@ -111,6 +111,8 @@ pub struct ServerConfig {
     pub max_batch: usize,
     /// Inference worker threads, shared by every model (one per core by default).
     pub inference_threads: usize,
+    /// Models loaded at once, on threads of lower priority than the runtime's ([`models::Loader`]).
+    pub load_threads: usize,
     /// Most bytes of model files the model cache holds (least recently used out first).
     pub model_cache_bytes: usize,
     /// Serve the default model built into the binary where `models_dir` has no `default.onnx`.
@@ -133,6 +135,7 @@ impl Default for ServerConfig {
             flush_interval: Duration::from_secs(1),
             max_batch: 64,
             inference_threads: models::default_inference_threads(),
+            load_threads: models::default_load_threads(),
             model_cache_bytes: models::DEFAULT_CACHE_BYTES,
             embedded_default: true,
             tls: None,

@@ -3,7 +3,8 @@
 //! loads each model once (cached by the sha-256 of its file, bounded by memory, never per STATE), and
 //! scores windows on a pool of inference threads shared by every model ([`InferencePool`]): a worker
 //! drains up to `max_batch` pending windows from every session, makes one `predict` call per model among
-//! them, and answers each request through a oneshot channel.
+//! them, and answers each request through a oneshot channel. Models load on [`Loader`] threads of lower
+//! priority than the sessions, so patients connecting in numbers do not hold up those already running.
 //!
 //! Which file serves a HELLO is `iart_data::layout`'s rule ([`resolve_with`]); the cache serves
 //! [`EMBEDDED_DEFAULT`] where the models directory has no default, unless `iart serve
@@ -70,6 +71,110 @@ impl InferencePool {
     /// Worker threads.
     pub fn threads(&self) -> usize {
         self.threads
+    }
+}
+
+/// A job for the [`Loader`].
+type LoadJob = Box<dyn FnOnce() + Send>;
+
+/// The threads that load models (parse, plan, and check against tract: tens of ms of CPU each), apart
+/// from the runtime's workers and its blocking pool, at most `threads` loads at a time and, on Linux, at a
+/// lower scheduling priority (nice +[`LOAD_NICE`]). So when many patients connect at once, their models
+/// load on the CPU the running sessions leave, instead of hundreds of blocking-pool threads each taking
+/// an equal share of the cores from the workers that answer every STATE. Cloning is cheap; the threads
+/// exit when the last clone drops.
+#[derive(Clone)]
+pub struct Loader {
+    tx: std_mpsc::Sender<LoadJob>,
+    threads: usize,
+}
+
+/// How much lower than the server's the loader threads' scheduling priority is (Linux `nice`).
+pub const LOAD_NICE: i32 = 10;
+
+/// The default number of loader threads: one per core (at their lower priority they take only what the
+/// sessions leave).
+pub fn default_load_threads() -> usize {
+    default_inference_threads()
+}
+
+impl std::fmt::Debug for Loader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Loader")
+            .field("threads", &self.threads)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Loader {
+    /// Starts `threads` loader threads (at least one).
+    pub fn start(threads: usize) -> std::io::Result<Self> {
+        let threads = threads.max(1);
+        let (tx, rx) = std_mpsc::channel::<LoadJob>();
+        let rx = Arc::new(StdMutex::new(rx));
+        for k in 0..threads {
+            let rx = rx.clone();
+            std::thread::Builder::new()
+                .name(format!("iart-load-{k}"))
+                .spawn(move || {
+                    lower_priority();
+                    loop {
+                        let job = {
+                            let Ok(rx) = rx.lock() else { return };
+                            match rx.recv() {
+                                Ok(job) => job,
+                                Err(_) => return, // every clone dropped
+                            }
+                        };
+                        job();
+                    }
+                })?;
+        }
+        Ok(Loader { tx, threads })
+    }
+
+    /// Loader threads.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Runs `f` on a loader thread and waits for its result; a panic in `f` is an error, and the
+    /// thread goes on with the next job.
+    pub async fn run<T: Send + 'static>(
+        &self,
+        f: impl FnOnce() -> T + Send + 'static,
+    ) -> Result<T, String> {
+        let (reply, rx) = oneshot::channel();
+        let job: LoadJob = Box::new(move || {
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f))
+                .map_err(|_| "the model load panicked".to_string());
+            let _ = reply.send(r);
+        });
+        self.tx
+            .send(job)
+            .map_err(|_| "the model loader has stopped".to_string())?;
+        rx.await
+            .map_err(|_| "the model loader dropped the load".to_string())?
+    }
+}
+
+/// Lowers the calling thread's scheduling priority by [`LOAD_NICE`] (Linux: `setpriority` on the
+/// thread's id changes that thread alone); elsewhere, or if it is refused, the thread keeps its priority.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: plain syscalls on the calling thread's own id; no memory is passed.
+        let r = unsafe {
+            let tid = libc::gettid() as libc::id_t;
+            let now = libc::getpriority(libc::PRIO_PROCESS, tid);
+            libc::setpriority(libc::PRIO_PROCESS, tid, now + LOAD_NICE)
+        };
+        if r != 0 {
+            debug!(
+                "model loader keeps its priority: {}",
+                std::io::Error::last_os_error()
+            );
+        }
     }
 }
 
@@ -359,6 +464,9 @@ pub struct ModelCache {
     embedded_default: bool,
     /// Started at the first load.
     pool: StdMutex<Option<InferencePool>>,
+    /// Loader threads; started at the first load that needs them.
+    load_threads: usize,
+    loader: StdMutex<Option<Loader>>,
     state: StdMutex<CacheState>,
 }
 
@@ -376,8 +484,16 @@ impl ModelCache {
             max_bytes: DEFAULT_CACHE_BYTES,
             embedded_default: true,
             pool: StdMutex::new(None),
+            load_threads: default_load_threads(),
+            loader: StdMutex::new(None),
             state: StdMutex::new(CacheState::default()),
         }
+    }
+
+    /// The same cache, loading at most `threads` models at once (at least one).
+    pub fn with_load_threads(mut self, threads: usize) -> Self {
+        self.load_threads = threads.max(1);
+        self
     }
 
     /// The same cache, refusing (ERROR 3) instead of serving the embedded default when the models
@@ -401,7 +517,8 @@ impl ModelCache {
             c.max_batch,
             c.inference_threads,
         )
-        .with_max_bytes(c.model_cache_bytes);
+        .with_max_bytes(c.model_cache_bytes)
+        .with_load_threads(c.load_threads);
         if c.embedded_default {
             cache
         } else {
@@ -448,6 +565,17 @@ impl ModelCache {
             .map_err(|e| format!("cannot start inference workers: {e}"))?;
         *pool = Some(p.clone());
         Ok(p)
+    }
+
+    fn loader(&self) -> Result<Loader, String> {
+        let mut loader = self.loader.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(l) = &*loader {
+            return Ok(l.clone());
+        }
+        let l = Loader::start(self.load_threads)
+            .map_err(|e| format!("cannot start the model loader: {e}"))?;
+        *loader = Some(l.clone());
+        Ok(l)
     }
 
     /// Resolves and loads (or reuses) the model for a HELLO; errors are ERROR 3 messages.
@@ -539,11 +667,12 @@ impl ModelCache {
             s.loading.entry(hash).or_default().clone()
         };
         let (backend, path) = (self.backend, resolved.path.clone());
+        let loader = self.loader()?;
         let loaded = cell
             .get_or_try_init(|| async move {
-                tokio::task::spawn_blocking(move || load_policy_bytes(&path, &bytes, backend))
-                    .await
-                    .map_err(|e| format!("model load task failed: {e}"))?
+                loader
+                    .run(move || load_policy_bytes(&path, &bytes, backend))
+                    .await?
                     .map_err(|e| e.to_string())
             })
             .await;
@@ -616,6 +745,73 @@ mod cache_tests {
             path.to_path_buf(),
             path.file_name().unwrap().to_string_lossy(),
         )
+    }
+
+    /// The calling thread's nice value (Linux; 0 elsewhere).
+    fn nice() -> i32 {
+        #[cfg(target_os = "linux")]
+        // SAFETY: reads the calling thread's own priority.
+        unsafe {
+            libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t)
+        }
+        #[cfg(not(target_os = "linux"))]
+        0
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn models_load_on_loader_threads_below_the_sessions_priority_no_more_at_once_than_asked()
+    {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let loader = Loader::start(2).unwrap();
+        let (now, most) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
+        let jobs: Vec<_> = (0..8)
+            .map(|_| {
+                let (loader, now, most) = (loader.clone(), now.clone(), most.clone());
+                tokio::spawn(async move {
+                    loader
+                        .run(move || {
+                            let n = now.fetch_add(1, Ordering::SeqCst) + 1;
+                            most.fetch_max(n, Ordering::SeqCst);
+                            std::thread::sleep(std::time::Duration::from_millis(20));
+                            now.fetch_sub(1, Ordering::SeqCst);
+                            (std::thread::current().name().map(String::from), nice())
+                        })
+                        .await
+                })
+            })
+            .collect();
+        let ours = nice();
+        for job in jobs {
+            let (name, niceness) = job.await.unwrap().unwrap();
+            let name = name.unwrap_or_default();
+            assert!(name.starts_with("iart-load-"), "ran on {name:?}");
+            if cfg!(target_os = "linux") {
+                assert_eq!(niceness, (ours + LOAD_NICE).min(19), "nice on {name}");
+            }
+        }
+        let most = most.load(Ordering::SeqCst);
+        assert!(
+            (1..=2).contains(&most),
+            "{most} loads at once on 2 loader threads"
+        );
+        assert_eq!(nice(), ours, "the caller's priority is left alone");
+    }
+
+    #[tokio::test]
+    async fn a_load_that_panics_is_an_error_and_the_loader_goes_on_with_the_next() {
+        let loader = Loader::start(1).unwrap();
+        let err = loader
+            .run(|| -> u32 { panic!("bad model") })
+            .await
+            .unwrap_err();
+        assert!(err.contains("panicked"), "{err}");
+        assert_eq!(loader.run(|| 7u32).await.unwrap(), 7);
+        // The cache loads through its own loader, with the number of threads it was given.
+        let d = tempfile::tempdir().unwrap();
+        let path = write_model(d.path(), "m.onnx", 3);
+        let cache = ModelCache::new(d.path().into(), Backend::Native, 64, 1).with_load_threads(3);
+        cache.load(resolved(&path)).await.unwrap();
+        assert_eq!(cache.loader().unwrap().threads(), 3);
     }
 
     #[tokio::test]
