@@ -5,7 +5,8 @@
 //! is most of a small LSTM's time). The results differ from the portable
 //! [`crate::kernels::cell_forward_impl`], which the portable kernel runs, and between the two fast paths,
 //! by a few units in the last place (the tests bound it), so a model trained on one CPU is not bit for
-//! bit the one another CPU trains; the native engine is still checked against tract at load.
+//! bit the one another CPU trains; the native engine is still checked against tract at load. Inference
+//! has a leaner step of its own ([`cell_infer_approx`]), which keeps only the cell and hidden states.
 
 use crate::kernels::{cell_forward_impl, Kernel};
 
@@ -39,6 +40,80 @@ pub fn cell_forward_approx(
         // SAFETY: the CPU supports AVX2 and FMA (asserted above) and every slice is long enough.
         Kernel::Avx2Fma => unsafe { x86::cell256(gt, bias, c_prev, ct, tct, ht, h) },
         _ => cell_forward_impl(gt, bias, c_prev, ct, tct, ht, h),
+    }
+}
+
+/// The cell step of inference, which needs neither the activated gates nor `tanh(c)` afterwards (the
+/// trainer's backward pass does): for every row of `gt` (`[B, 4H]` pre-activations, gate order i, o, f,
+/// c; left unspecified afterwards), the new cell state replaces the previous one in `c` (or starts from zero when
+/// `fresh`) and the hidden state goes to `ht`. On the fast paths both tanh are `2·σ(2x) − 1`, one `exp`
+/// where [`cell_forward_approx`] takes an `exp` and a polynomial and chooses (an absolute error of
+/// about 10⁻⁶ near 0 instead of a relative one; the native engine is checked against tract at load); the
+/// portable path computes what [`crate::kernels::cell_forward_impl`] does. Panics if the CPU cannot run
+/// `kernel`.
+pub fn cell_infer_approx(
+    kernel: Kernel,
+    gt: &mut [f32],
+    bias: &[f32],
+    c: &mut [f32],
+    fresh: bool,
+    ht: &mut [f32],
+    h: usize,
+) {
+    let rows = gt.len() / (4 * h);
+    assert!(gt.len() == rows * 4 * h && bias.len() >= 4 * h);
+    assert!(c.len() >= rows * h && ht.len() >= rows * h);
+    assert!(
+        kernel.supported(),
+        "this CPU cannot run the {kernel} kernel"
+    );
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU supports AVX-512F (asserted above) and every slice is long enough.
+        Kernel::Avx512 => unsafe { x86::cell_infer512(gt, bias, c, fresh, ht, h) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU supports AVX2 and FMA (asserted above) and every slice is long enough.
+        Kernel::Avx2Fma => unsafe { x86::cell_infer256(gt, bias, c, fresh, ht, h) },
+        _ => cell_infer_portable(gt, bias, c, fresh, ht, h),
+    }
+}
+
+/// [`cell_infer_approx`] on the portable kernel: the arithmetic of
+/// [`crate::kernels::cell_forward_impl`] (the gates activated in place, by slices, which vectorise).
+fn cell_infer_portable(
+    gt: &mut [f32],
+    bias: &[f32],
+    c: &mut [f32],
+    fresh: bool,
+    ht: &mut [f32],
+    h: usize,
+) {
+    let g4 = 4 * h;
+    for (j, g) in gt.chunks_exact_mut(g4).enumerate() {
+        for (x, b) in g.iter_mut().zip(bias) {
+            *x += b;
+        }
+        let (sig, cand) = g.split_at_mut(3 * h);
+        crate::fastmath::sigmoid_slice(sig);
+        crate::fastmath::tanh_slice(cand);
+        let (gi, rest) = g.split_at(h);
+        let (go, rest) = rest.split_at(h);
+        let (gf, gc) = rest.split_at(h);
+        let c = &mut c[j * h..(j + 1) * h];
+        let hh = &mut ht[j * h..(j + 1) * h];
+        // Two loops, as `cell_forward_impl`: each vectorises.
+        if fresh {
+            for k in 0..h {
+                c[k] = gi[k] * gc[k];
+            }
+        } else {
+            for k in 0..h {
+                c[k] = gf[k] * c[k] + gi[k] * gc[k];
+            }
+        }
+        for k in 0..h {
+            hh[k] = go[k] * crate::fastmath::tanh(c[k]);
+        }
     }
 }
 
@@ -320,6 +395,50 @@ mod x86 {
         }
     }
 
+    /// tanh as `2·σ(2x) − 1`: one `exp`, no branch, an absolute error of about 10⁻⁶.
+    #[inline(always)]
+    unsafe fn tanh_by_sigmoid<V: Lanes>(x: V) -> V {
+        // SAFETY: as `exp`.
+        unsafe { sigmoid(x.add(x)).fmadd(V::splat(2.0), V::splat(-1.0)) }
+    }
+
+    /// See [`super::cell_infer_approx`].
+    #[inline(always)]
+    unsafe fn cell_infer<V: Lanes>(
+        gt: &[f32],
+        bias: &[f32],
+        ct: &mut [f32],
+        fresh: bool,
+        ht: &mut [f32],
+        h: usize,
+    ) {
+        let g4 = 4 * h;
+        let rows = gt.len() / g4;
+        let (g, b) = (gt.as_ptr(), bias.as_ptr());
+        let (c, hh) = (ct.as_mut_ptr(), ht.as_mut_ptr());
+        for j in 0..rows {
+            // SAFETY: as in `cell`: every lane the masks keep lies inside row j of its slice.
+            unsafe {
+                let g = g.add(j * g4);
+                for k in (0..h).step_by(V::N) {
+                    let m = V::mask(k, h);
+                    let gate =
+                        |q: usize| V::load(m, g.add(q * h + k)).add(V::load(m, b.add(q * h + k)));
+                    let (gi, go, gf) = (sigmoid(gate(0)), sigmoid(gate(1)), sigmoid(gate(2)));
+                    let gc = tanh_by_sigmoid(gate(3));
+                    let at = j * h + k;
+                    let cn = if fresh {
+                        gi.mul(gc)
+                    } else {
+                        gf.fmadd(V::load(m, c.add(at)), gi.mul(gc))
+                    };
+                    cn.store(m, c.add(at));
+                    go.mul(tanh_by_sigmoid(cn)).store(m, hh.add(at));
+                }
+            }
+        }
+    }
+
     /// `v = tanh(v)` when `TANH`, else `v = sigmoid(v)`.
     #[inline(always)]
     unsafe fn map<V: Lanes, const TANH: bool>(v: &mut [f32]) {
@@ -383,7 +502,7 @@ mod x86 {
     /// The entry points for one instruction set: `$map` (`v = tanh(v)` when `TANH`, else
     /// `v = sigmoid(v)`) and `$cell` (see [`super::cell_forward_approx`]) on lanes `$v`.
     macro_rules! entry_points {
-        ($feature:literal, $v:ty, $map:ident, $cell:ident) => {
+        ($feature:literal, $v:ty, $map:ident, $cell:ident, $infer:ident) => {
             /// # Safety
             #[doc = concat!("The CPU must support ", $feature, ".")]
             #[target_feature(enable = $feature)]
@@ -408,11 +527,27 @@ mod x86 {
                 // SAFETY: the instruction set is enabled here; the caller's sizes.
                 unsafe { cell::<$v>(gt, bias, c_prev, ct, tct, ht, h) }
             }
+
+            /// # Safety
+            #[doc = concat!("The CPU must support ", $feature, "; the slices must hold `rows × 4h` (`gt`),")]
+            /// `4h` (`bias`) and `rows × h` (`ct`, `ht`) values.
+            #[target_feature(enable = $feature)]
+            pub(super) unsafe fn $infer(
+                gt: &[f32],
+                bias: &[f32],
+                ct: &mut [f32],
+                fresh: bool,
+                ht: &mut [f32],
+                h: usize,
+            ) {
+                // SAFETY: the instruction set is enabled here; the caller's sizes.
+                unsafe { cell_infer::<$v>(gt, bias, ct, fresh, ht, h) }
+            }
         };
     }
 
-    entry_points!("avx512f", __m512, map512, cell512);
-    entry_points!("avx2,fma", __m256, map256, cell256);
+    entry_points!("avx512f", __m512, map512, cell512, cell_infer512);
+    entry_points!("avx2,fma", __m256, map256, cell256, cell_infer256);
 }
 
 #[cfg(test)]
@@ -478,6 +613,60 @@ mod tests {
             tanh_slice_approx(kernel, &mut w);
             for ((x, y), z) in xs.iter().zip(&v).zip(&w) {
                 assert_eq!(*z, -*y, "{kernel}: tanh(−{x}) ≠ −tanh({x})");
+            }
+        }
+    }
+
+    #[test]
+    fn the_inference_cell_step_updates_the_cell_in_place_within_2e6_of_the_exact_step_on_every_kernel(
+    ) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        for kernel in kernels() {
+            for h in [1usize, 5, 8, 16, 17, 100] {
+                let rows = 3;
+                let gates: Vec<f32> = (0..rows * 4 * h)
+                    .map(|_| rng.random_range(-6.0..6.0))
+                    .collect();
+                let bias: Vec<f32> = (0..4 * h).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let prev: Vec<f32> = (0..rows * h).map(|_| rng.random_range(-3.0..3.0)).collect();
+                for fresh in [true, false] {
+                    let (mut g, mut c, mut tc, mut hh) = (
+                        gates.clone(),
+                        vec![0.0; rows * h],
+                        vec![0.0; rows * h],
+                        vec![0.0; rows * h],
+                    );
+                    let c_prev = (!fresh).then_some(&prev[..]);
+                    cell_forward_impl(&mut g, &bias, c_prev, &mut c, &mut tc, &mut hh, h);
+                    // The previous cells in place, and a sentinel past the rows on both outputs.
+                    let mut ci = prev.clone();
+                    ci.push(9.0);
+                    let mut hi = vec![9.0; rows * h + 1];
+                    cell_infer_approx(
+                        kernel,
+                        &mut gates.clone(),
+                        &bias,
+                        &mut ci,
+                        fresh,
+                        &mut hi,
+                        h,
+                    );
+                    for (name, x, y) in [("c", &ci, &c), ("h", &hi, &hh)] {
+                        for (k, (p, q)) in x.iter().zip(y.iter()).enumerate() {
+                            assert!(
+                                (p - q).abs() <= 2e-6 * q.abs().max(1.0),
+                                "{kernel} h={h} fresh={fresh} {name}[{k}]: {p} vs {q}"
+                            );
+                        }
+                    }
+                    if kernel == Kernel::Portable {
+                        assert_eq!(&ci[..rows * h], &c[..], "portable h={h}: the exact cells");
+                        assert_eq!(&hi[..rows * h], &hh[..], "portable h={h}: the exact h");
+                    }
+                    assert_eq!(ci[rows * h], 9.0, "{kernel} h={h}: wrote past the cells");
+                    assert_eq!(hi[rows * h], 9.0, "{kernel} h={h}: wrote past h");
+                }
             }
         }
     }

@@ -1,8 +1,8 @@
 //! The native inference engine: the `iart-lstm-v1` graph (clamp `rc`, normalise, one LSTM layer, sigmoid
 //! read-out) computed directly from the ONNX file's own weights on the trainer's packed GEMM microkernels
 //! ([`iart_core::kernels`]: AVX-512, AVX2+FMA or portable, chosen at run time). Each time step is one
-//! product `[x_t, h_{t−1}] · [Wᵀ; Rᵀ]` over the whole batch against weights packed once at load, followed
-//! by the shared cell step, so a batch of one window costs 30 small products and nothing is allocated
+//! product `[x_t, h_{t−1}] · [Wᵀ; Rᵀ]` over the whole batch against weights packed once at load (of the
+//! features some input weight reads), followed by inference's cell step, so a batch of one window costs 30 small products and nothing is allocated
 //! after the first call. Hidden units that the recurrent matrix keeps apart (the members of a committee
 //! folded into one graph) run as separate small LSTMs whose read-outs add into one logit, so the zero
 //! blocks of a block-diagonal `R` cost nothing. tract stays the reference: [`NativePolicy::checked`] scores synthetic windows on
@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use iart_core::approx::cell_forward_approx;
+use iart_core::approx::cell_infer_approx;
 use iart_core::kernels::{self, Kernel};
 
 use iart_model::{
@@ -52,6 +52,9 @@ impl std::fmt::Debug for NativePolicy {
 /// What a forward pass reads: the kernel, the packed blocks and the input transform.
 struct Engine {
     kernel: Kernel,
+    /// The features some input weight reads, in order: the product skips the others (a model trained
+    /// on `e, v, is_track` multiplies 3 inputs, not 7).
+    inputs: Vec<usize>,
     /// Independent groups of hidden units (one for a dense model; one per member for a committee).
     blocks: Vec<Block>,
     b_out: f32,
@@ -75,9 +78,18 @@ impl Engine {
         }
     }
 
-    /// One time step of `block` for `rows` rows: `a` holds each row's `[x_t, h_{t−1}]` (`rows × (7 + h)`),
-    /// `c_prev` the previous cells (`None`: zeros); writes the gates, the new cells `c_cur`, their tanh
-    /// and the new hidden states `hid`.
+    /// Writes the features of normalised sample `xn` that the model reads ([`Engine::inputs`]) to the
+    /// front of `row`.
+    fn gather(&self, xn: &[f32], row: &mut [f32]) {
+        for (d, &f) in row.iter_mut().zip(&self.inputs) {
+            *d = xn[f];
+        }
+    }
+
+    /// One time step of `block` for `rows` rows: `a` holds each row's `[x_t, h_{t−1}]` (`rows × (n + h)`,
+    /// the `n` features the model reads),
+    /// `cell` the previous cells (ignored when `fresh`: zeros), which the new ones replace; `gates` is
+    /// the product's buffer; writes the new hidden states `hid`.
     #[allow(clippy::too_many_arguments)]
     fn step(
         &self,
@@ -85,13 +97,12 @@ impl Engine {
         rows: usize,
         a: &[f32],
         gates: &mut [f32],
-        c_prev: Option<&[f32]>,
-        c_cur: &mut [f32],
-        tcell: &mut [f32],
+        cell: &mut [f32],
+        fresh: bool,
         hid: &mut [f32],
     ) {
         let h = block.h;
-        let (k, g4) = (N_FEATURES + h, 4 * h);
+        let (k, g4) = (self.inputs.len() + h, 4 * h);
         kernels::gemm_packed_with(
             self.kernel,
             rows,
@@ -106,13 +117,12 @@ impl Engine {
             gates,
             g4,
         );
-        cell_forward_approx(
+        cell_infer_approx(
             self.kernel,
             &mut gates[..rows * g4],
             &block.bias,
-            c_prev.map(|c| &c[..rows * h]),
-            &mut c_cur[..rows * h],
-            &mut tcell[..rows * h],
+            &mut cell[..rows * h],
+            fresh,
             &mut hid[..rows * h],
             h,
         );
@@ -130,7 +140,8 @@ fn probability(z: f32) -> f32 {
 struct Block {
     /// Hidden size of the group.
     h: usize,
-    /// `[Wᵀ; Rᵀ]` (`(7 + h) × 4h`) of the group, packed by [`kernels::pack_panels`].
+    /// `[Wᵀ; Rᵀ]` (`(n + h) × 4h`, the `n` columns of `W` the model reads) of the group, packed by
+    /// [`kernels::pack_panels`].
     packed: Vec<f32>,
     /// `Wb + Rb` of the group (`4h`).
     bias: Vec<f32>,
@@ -178,22 +189,23 @@ impl Block {
         hj.iter().zip(&self.w_out).map(|(a, w)| a * w).sum::<f32>()
     }
 
-    fn new(weights: &LstmWeights, units: &[usize]) -> Self {
+    fn new(weights: &LstmWeights, units: &[usize], inputs: &[usize]) -> Self {
         let (hh, ni, hb) = (weights.hidden, weights.input, units.len());
-        let (k, g4) = (ni + hb, 4 * hb);
+        let (n, g4) = (inputs.len(), 4 * hb);
+        let k = n + hb;
         // Column nn = g·h + a is gate g of local unit a, read from row g·H + units[a] of W, R and the
-        // biases: S[kk][nn] is W's column kk for kk < 7 and R's column units[kk − 7] after, so
+        // biases: S[kk][nn] is W's column inputs[kk] for kk < n and R's column units[kk − n] after, so
         // [x, h] · S is every gate of the group at once.
         let mut stacked = vec![0.0f32; k * g4];
         let mut bias = vec![0.0f32; g4];
         for g in 0..4 {
             for (a, &u) in units.iter().enumerate() {
                 let (nn, row) = (g * hb + a, g * hh + u);
-                for kk in 0..ni {
-                    stacked[kk * g4 + nn] = weights.w[row * ni + kk];
+                for (kk, &f) in inputs.iter().enumerate() {
+                    stacked[kk * g4 + nn] = weights.w[row * ni + f];
                 }
                 for (b, &v) in units.iter().enumerate() {
-                    stacked[(ni + b) * g4 + nn] = weights.r[row * hh + v];
+                    stacked[(n + b) * g4 + nn] = weights.r[row * hh + v];
                 }
                 bias[nn] = weights.b[row] + weights.b[4 * hh + row];
             }
@@ -218,12 +230,10 @@ struct Scratch {
     /// `[B, 7 + h]`: this step's normalised sample, then the previous hidden state.
     a: Vec<f32>,
 
-    /// `[B, 4H]` gate pre-activations, activated in place.
+    /// `[B, 4H]` gate pre-activations.
     gates: Vec<f32>,
-    /// Cell states of the previous and the current step, `[B, H]` each.
-    cell: [Vec<f32>; 2],
-    /// tanh of the cell state `[B, H]` (the cell step writes it; inference does not need it).
-    tcell: Vec<f32>,
+    /// Cell state `[B, H]`, updated in place.
+    cell: Vec<f32>,
     /// Hidden state `[B, H]`.
     hid: Vec<f32>,
 }
@@ -236,8 +246,7 @@ impl Scratch {
             z: vec![0.0; b],
             a: vec![0.0; b * (N_FEATURES + h)],
             gates: vec![0.0; b * 4 * h],
-            cell: [vec![0.0; b * h], vec![0.0; b * h]],
-            tcell: vec![0.0; b * h],
+            cell: vec![0.0; b * h],
             hid: vec![0.0; b * h],
         }
     }
@@ -317,15 +326,20 @@ impl NativePolicy {
             weights.input, N_FEATURES,
             "native engine: weights.input must be 7"
         );
+        // A feature no input weight reads adds exact zeros to every gate: leave it out of the product.
+        let inputs: Vec<usize> = (0..N_FEATURES)
+            .filter(|&f| weights.w.chunks_exact(N_FEATURES).any(|row| row[f] != 0.0))
+            .collect();
         let blocks: Vec<Block> = unit_groups(weights)
             .iter()
-            .map(|units| Block::new(weights, units))
+            .map(|units| Block::new(weights, units, &inputs))
             .collect();
         let widest = blocks.iter().map(|b| b.h).max().unwrap_or(1);
         let mut clamp = [f32::MAX; N_FEATURES];
         clamp[RC_INDEX] = meta.rc_max;
         let engine = Arc::new(Engine {
             kernel,
+            inputs,
             blocks,
             b_out: weights.b_out,
             clamp,
@@ -342,6 +356,11 @@ impl NativePolicy {
             engine,
             scratch: Mutex::new(Vec::new()),
         }
+    }
+
+    /// The features the engine multiplies (those some input weight reads), in order.
+    pub fn inputs(&self) -> &[usize] {
+        &self.engine.inputs
     }
 
     /// Hidden sizes of the independent groups the engine runs (one entry for a dense model).
@@ -391,32 +410,28 @@ impl NativePolicy {
     /// Runs one block over the normalised windows in `s.xn` and adds its read-out to `s.z`.
     fn run_block(&self, block: &Block, s: &mut Scratch, b: usize) {
         let h = block.h;
-        let k = N_FEATURES + h;
+        let n = self.engine.inputs.len();
+        let k = n + h;
         for t in 0..self.meta.window {
             for j in 0..b {
                 let row = &mut s.a[j * k..(j + 1) * k];
-                row[..N_FEATURES]
-                    .copy_from_slice(&s.xn[(t * b + j) * N_FEATURES..(t * b + j + 1) * N_FEATURES]);
+                self.engine.gather(
+                    &s.xn[(t * b + j) * N_FEATURES..(t * b + j + 1) * N_FEATURES],
+                    row,
+                );
                 if t == 0 {
-                    row[N_FEATURES..].fill(0.0);
+                    row[n..].fill(0.0);
                 } else {
-                    row[N_FEATURES..].copy_from_slice(&s.hid[j * h..(j + 1) * h]);
+                    row[n..].copy_from_slice(&s.hid[j * h..(j + 1) * h]);
                 }
             }
-            let (prev, cur) = s.cell.split_at_mut(1);
-            let (c_prev, c_cur) = if t % 2 == 0 {
-                (&prev[0], &mut cur[0])
-            } else {
-                (&cur[0], &mut prev[0])
-            };
             self.engine.step(
                 block,
                 b,
                 &s.a,
                 &mut s.gates,
-                (t > 0).then_some(&c_prev[..]),
-                c_cur,
-                &mut s.tcell,
+                &mut s.cell,
+                t == 0,
                 &mut s.hid,
             );
         }
@@ -441,10 +456,6 @@ struct LaneScratch {
     a: Vec<f32>,
     /// `[T, 4h]` gate pre-activations.
     gates: Vec<f32>,
-    /// `[T, h]` the new cell states, copied into the session's state.
-    cell: Vec<f32>,
-    /// `[T, h]` tanh of the cell state (written by the cell step, unused).
-    tcell: Vec<f32>,
 }
 
 impl LaneScratch {
@@ -453,8 +464,6 @@ impl LaneScratch {
         LaneScratch {
             a: vec![0.0; t * (N_FEATURES + h)],
             gates: vec![0.0; t * 4 * h],
-            cell: vec![0.0; t * h],
-            tcell: vec![0.0; t * h],
         }
     }
 }
@@ -480,6 +489,9 @@ impl NativeStream {
         let t_len = p.window;
         let mut xn = [0.0f32; N_FEATURES];
         p.normalise(sample, &mut xn);
+        let n = p.inputs.len();
+        let mut xu = [0.0f32; N_FEATURES];
+        p.gather(&xn, &mut xu);
         let t = self.pushed;
         // The lane whose window starts with this sample, and the one whose window it completes.
         let (start, done) = (t % t_len, (t + 1) % t_len);
@@ -487,26 +499,24 @@ impl NativeStream {
         let mut sc = taken.unwrap_or_else(|| LaneScratch::new(p));
         for (block, st) in p.blocks.iter().zip(&mut self.blocks) {
             let h = block.h;
-            let k = N_FEATURES + h;
+            let k = n + h;
             // The starting lane begins from zero hidden and cell states (as `predict` at t = 0).
             st.hid[start * h..(start + 1) * h].fill(0.0);
             st.cell[start * h..(start + 1) * h].fill(0.0);
             for j in 0..t_len {
                 let row = &mut sc.a[j * k..(j + 1) * k];
-                row[..N_FEATURES].copy_from_slice(&xn);
-                row[N_FEATURES..].copy_from_slice(&st.hid[j * h..(j + 1) * h]);
+                row[..n].copy_from_slice(&xu[..n]);
+                row[n..].copy_from_slice(&st.hid[j * h..(j + 1) * h]);
             }
             p.step(
                 block,
                 t_len,
                 &sc.a,
                 &mut sc.gates,
-                Some(&st.cell),
-                &mut sc.cell,
-                &mut sc.tcell,
+                &mut st.cell,
+                false,
                 &mut st.hid,
             );
-            st.cell.copy_from_slice(&sc.cell[..t_len * h]);
         }
         if let Ok(mut v) = p.lanes.lock() {
             v.push(sc);

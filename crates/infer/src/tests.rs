@@ -267,11 +267,67 @@ fn a_block_diagonal_recurrence_runs_as_separate_members_and_still_matches_the_re
     assert_eq!(dense.block_sizes(), vec![h]);
 }
 
+/// `committee_weights` reading only `e`, `v` and `is_track`, as `iart train` writes them.
+fn magnitude_committee(h: usize, members: usize, seed: u64) -> LstmWeights {
+    let mut weights = committee_weights(h, members, seed);
+    for row in weights.w.chunks_exact_mut(7) {
+        for f in [0, 1, 2, 4] {
+            row[f] = 0.0;
+        }
+    }
+    weights
+}
+
+#[test]
+fn a_model_that_ignores_features_multiplies_only_those_it_reads_whatever_the_others_hold() {
+    let (h, members) = (24usize, 3usize);
+    let weights = magnitude_committee(h, members, 51);
+    let meta = synthetic_meta(h, 51);
+    let mut windows = synthetic_windows(20, meta.window, 51);
+    // What the ignored features hold changes nothing: here, the error direction is huge.
+    for s in windows.chunks_exact_mut(7).step_by(3) {
+        s[0] = 1e6;
+        s[2] = -3e5;
+    }
+    for kernel in iart_core::kernels::Kernel::available() {
+        let native = NativePolicy::from_parts(
+            Path::new("m.onnx"),
+            "m@0".into(),
+            &weights,
+            meta.clone(),
+            kernel,
+        );
+        assert_eq!(native.inputs(), &[3, 5, 6], "{kernel}");
+        let got = native.predict(&windows).unwrap();
+        for (k, (g, w)) in got
+            .iter()
+            .zip(windows.chunks_exact(meta.window_len()))
+            .enumerate()
+        {
+            let e = reference_forward(&weights, &meta, w);
+            assert!(
+                (g - e).abs() < 2e-5,
+                "{kernel} window {k}: native {g} vs reference {e}"
+            );
+        }
+    }
+    let dense = LstmWeights::random(8, 0.4, 52);
+    let all = NativePolicy::from_parts(
+        Path::new("d.onnx"),
+        "d@0".into(),
+        &dense,
+        synthetic_meta(8, 52),
+        iart_core::kernels::Kernel::Portable,
+    );
+    assert_eq!(all.inputs(), &[0, 1, 2, 3, 4, 5, 6]);
+}
+
 #[test]
 fn the_shipped_committee_runs_as_its_five_members_and_agrees_with_tract() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.onnx");
     let native = NativePolicy::load(&path).unwrap();
     assert_eq!(native.block_sizes(), vec![16; 5]);
+    assert_eq!(native.inputs(), &[3, 5, 6], "e, v and is_track");
     let tract = TractPolicy::load(&path).unwrap();
     let a = native.checked(&tract).unwrap();
     assert_eq!(a.decision_flips, 0, "{a:?}");
@@ -284,6 +340,7 @@ fn a_stream_gives_each_sliding_window_the_probability_predict_gives_it_bit_for_b
     for (weights, meta) in [
         (committee_weights(h, 3, 41), synthetic_meta(h, 41)),
         (LstmWeights::random(8, 0.4, 42), synthetic_meta(8, 42)),
+        (magnitude_committee(h, 3, 44), synthetic_meta(h, 44)),
     ] {
         let t_len = meta.window;
         let n = 3 * t_len + 7;
