@@ -133,6 +133,10 @@ pub struct LoadArgs {
     /// The server's process id: report its CPU time per decision (read from /proc).
     #[arg(long)]
     pub server_pid: Option<u32>,
+    /// While the sessions open, those already open PING this often (ms), so that the server does not
+    /// close them as idle before the run starts; keep it below the server's idle timeout.
+    #[arg(long, default_value_t = 1000)]
+    pub keepalive_ms: u64,
 }
 
 /// TLS flags of the harness's connections (`iart serve --tls-cert`).
@@ -277,6 +281,7 @@ pub fn run_harness(args: HarnessArgs) -> anyhow::Result<()> {
                 grace: Duration::from_secs(2),
                 distinct_patients: a.distinct_patients,
                 server_pid: a.server_pid,
+                keepalive: Duration::from_millis(a.keepalive_ms.max(1)),
             };
             let report = runtime()?.block_on(load(&opts))?;
             println!("{report}");

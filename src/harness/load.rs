@@ -48,6 +48,10 @@ pub struct LoadOptions {
     pub distinct_patients: bool,
     /// The server's process id, to report its CPU time per decision from `/proc`.
     pub server_pid: Option<u32>,
+    /// While the sessions open (every model loads before the schedule starts), each one already open
+    /// PINGs this often, so that a server whose idle timeout is shorter than the opening does not close
+    /// the first ones as idle. Keep it below the server's idle timeout.
+    pub keepalive: Duration,
 }
 
 impl LoadOptions {
@@ -73,6 +77,7 @@ impl Default for LoadOptions {
             grace: Duration::from_secs(2),
             distinct_patients: false,
             server_pid: None,
+            keepalive: Duration::from_secs(1),
         }
     }
 }
@@ -452,6 +457,8 @@ async fn one_session(
                 r.errors += 1;
                 e.seq
             }
+            // The answer to a keep-alive PING sent while the other sessions opened.
+            Message::Pong { .. } => continue,
             _ => break,
         };
         match latency.get_mut(seq as usize) {
@@ -571,11 +578,27 @@ pub async fn load(opts: &LoadOptions) -> anyhow::Result<LoadReport> {
         .collect();
     // Every session opens (and its model loads) before the first STATE is due: the figures are of the
     // steady state, and the time to open them all is reported on its own.
+    // The sessions already open PING while the others open, or a server whose idle timeout is
+    // shorter than the opening would close them before their first STATE.
     let mut lanes: Vec<Option<Lane>> = (0..opts.sessions).map(|_| None).collect();
-    for _ in 0..opts.sessions {
-        match ready_rx.recv().await {
-            Some((i, lane)) => lanes[i] = lane,
-            None => break,
+    let mut keepalive = tokio::time::interval_at(Instant::now() + opts.keepalive, opts.keepalive);
+    keepalive.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut reported = 0;
+    while reported < opts.sessions {
+        tokio::select! {
+            r = ready_rx.recv() => match r {
+                Some((i, lane)) => {
+                    lanes[i] = lane;
+                    reported += 1;
+                }
+                None => break,
+            },
+            _ = keepalive.tick() => {
+                for lane in lanes.iter_mut().flatten() {
+                    // A failed send shows again, and is counted, when the pacer sends a STATE.
+                    let _ = lane.sink.send(Message::Ping { nonce: 0 }).await;
+                }
+            }
         }
     }
     let setup = opening.elapsed();

@@ -166,6 +166,49 @@ async fn distinct_patients_are_each_served_their_own_model() {
     assert_eq!(models.len(), 3, "{models:?}");
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sessions_waiting_for_the_others_to_open_are_kept_alive_past_the_servers_idle_timeout() {
+    // Sixteen patients with models of `iart train`'s shape, loaded one at a time: opening them all
+    // takes longer than the server's idle timeout, so without keep-alive PINGs the first sessions would
+    // be closed as idle before the run starts.
+    let fx = fixture();
+    let n = 16usize;
+    for i in 0..n {
+        iart::harness::model_util::register_random_model(
+            &fx.models,
+            &format!("ka{i}"),
+            80,
+            5,
+            60,
+            300 + i as u64,
+        )
+        .unwrap();
+    }
+    let mut cfg = fx.config();
+    cfg.idle_timeout = Duration::from_millis(200);
+    cfg.load_threads = 1;
+    let srv = start(cfg).await;
+    let opts = LoadOptions {
+        addr: srv.addr.to_string(),
+        sessions: n,
+        seconds: 1.0,
+        patient: "ka".into(),
+        distinct_patients: true,
+        keepalive: Duration::from_millis(40),
+        ..LoadOptions::default()
+    };
+    let r = load(&opts).await.unwrap();
+    assert!(
+        r.setup > Duration::from_millis(200),
+        "the opening ({:?}) must outlast the idle timeout for this test to mean anything",
+        r.setup
+    );
+    assert_eq!(r.sessions_ok, n, "{:?}", r.failures);
+    assert_eq!(r.sent, n as u64 * 30, "every STATE was sent");
+    assert_eq!((r.decisions, r.missing, r.stray), (n as u64 * 30, 0, 0));
+    srv.shutdown().await;
+}
+
 #[tokio::test]
 async fn load_reports_refused_sessions() {
     let fx = fixture();
