@@ -285,27 +285,50 @@ mod x86 {
         }
     }
 
+    /// Which lanes of an AVX2 vector are kept: all of them (`full`, plain loads and stores), or those
+    /// whose sign bit `lanes` sets (`vmaskmovps`). A full vector avoids `vmaskmovps`, whose store is
+    /// microcoded and slow on AMD's Zen cores.
+    #[derive(Clone, Copy)]
+    struct Mask256 {
+        full: bool,
+        lanes: __m256i,
+    }
+
     impl Lanes for __m256 {
         const N: usize = 8;
-        /// `maskload`'s sign-bit mask.
-        type Mask = __m256i;
+        type Mask = Mask256;
         #[inline(always)]
-        unsafe fn mask(k: usize, n: usize) -> __m256i {
+        unsafe fn mask(k: usize, n: usize) -> Mask256 {
             let left = (n - k).min(8) as i32;
-            _mm256_cmpgt_epi32(
-                _mm256_set1_epi32(left),
-                _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
-            )
+            Mask256 {
+                full: left == 8,
+                lanes: _mm256_cmpgt_epi32(
+                    _mm256_set1_epi32(left),
+                    _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+                ),
+            }
         }
         #[inline(always)]
-        unsafe fn load(m: __m256i, p: *const f32) -> Self {
+        unsafe fn load(m: Mask256, p: *const f32) -> Self {
             // SAFETY: the caller keeps every lane of `m` inside its slice; masked lanes are not read.
-            unsafe { _mm256_maskload_ps(p, m) }
+            unsafe {
+                if m.full {
+                    _mm256_loadu_ps(p)
+                } else {
+                    _mm256_maskload_ps(p, m.lanes)
+                }
+            }
         }
         #[inline(always)]
-        unsafe fn store(self, m: __m256i, p: *mut f32) {
+        unsafe fn store(self, m: Mask256, p: *mut f32) {
             // SAFETY: as `load`; masked lanes are not written.
-            unsafe { _mm256_maskstore_ps(p, m, self) }
+            unsafe {
+                if m.full {
+                    _mm256_storeu_ps(p, self)
+                } else {
+                    _mm256_maskstore_ps(p, m.lanes, self)
+                }
+            }
         }
         arithmetic!(
             _mm256_set1_ps,
@@ -402,10 +425,14 @@ mod x86 {
         unsafe { sigmoid(x.add(x)).fmadd(V::splat(2.0), V::splat(-1.0)) }
     }
 
-    /// See [`super::cell_infer_approx`].
+    /// See [`super::cell_infer_approx`]. Two passes: the first activates every gate of every row in
+    /// place, the second updates the cell and the hidden state. Each iteration of a pass is short and
+    /// independent of the others, so the out-of-order core overlaps the long `exp` chains of many of
+    /// them; with the cell update in the same iteration as its gates, each iteration waited on its
+    /// own gates' chains (the loop was latency bound). The arithmetic is unchanged.
     #[inline(always)]
     unsafe fn cell_infer<V: Lanes>(
-        gt: &[f32],
+        gt: &mut [f32],
         bias: &[f32],
         ct: &mut [f32],
         fresh: bool,
@@ -414,26 +441,58 @@ mod x86 {
     ) {
         let g4 = 4 * h;
         let rows = gt.len() / g4;
-        let (g, b) = (gt.as_ptr(), bias.as_ptr());
+        let (g, b) = (gt.as_mut_ptr(), bias.as_ptr());
         let (c, hh) = (ct.as_mut_ptr(), ht.as_mut_ptr());
+        // SAFETY (both passes): every lane the masks keep lies inside row j of its slice (the caller
+        // checked the sizes); the caller runs on V's instruction set.
         for j in 0..rows {
-            // SAFETY: as in `cell`: every lane the masks keep lies inside row j of its slice.
+            unsafe {
+                let g = g.add(j * g4);
+                activate_gates::<V, false>(g, b, h);
+            }
+        }
+        for j in 0..rows {
             unsafe {
                 let g = g.add(j * g4);
                 for k in (0..h).step_by(V::N) {
                     let m = V::mask(k, h);
-                    let gate =
-                        |q: usize| V::load(m, g.add(q * h + k)).add(V::load(m, b.add(q * h + k)));
-                    let (gi, go, gf) = (sigmoid(gate(0)), sigmoid(gate(1)), sigmoid(gate(2)));
-                    let gc = tanh_by_sigmoid(gate(3));
+                    let gate = |q: usize| V::load(m, g.add(q * h + k));
+                    // The candidate gate holds σ(2x): tanh(x) = 2·σ(2x) − 1.
+                    let gc = gate(3).fmadd(V::splat(2.0), V::splat(-1.0));
                     let at = j * h + k;
                     let cn = if fresh {
-                        gi.mul(gc)
+                        gate(0).mul(gc)
                     } else {
-                        gf.fmadd(V::load(m, c.add(at)), gi.mul(gc))
+                        gate(2).fmadd(V::load(m, c.add(at)), gate(0).mul(gc))
                     };
                     cn.store(m, c.add(at));
-                    go.mul(tanh_by_sigmoid(cn)).store(m, hh.add(at));
+                    gate(1).mul(tanh_by_sigmoid(cn)).store(m, hh.add(at));
+                }
+            }
+        }
+    }
+
+    /// Activates one row's gates in place (`g`: pre-activations i, o, f, c of `h` units each, `b` their
+    /// biases): σ(x + b) for i, o and f; for c, `tanh(x + b)` when `TANH`, else σ(2(x + b)) (the
+    /// inference step's `2·σ(2x) − 1` before its last multiply-add).
+    ///
+    /// # Safety
+    /// `g` and `b` must hold `4h` values; the CPU must run V's instruction set.
+    #[inline(always)]
+    unsafe fn activate_gates<V: Lanes, const TANH: bool>(g: *mut f32, b: *const f32, h: usize) {
+        for q in 0..4 {
+            for k in (0..h).step_by(V::N) {
+                // SAFETY: the mask keeps every lane inside the row (the caller's contract).
+                unsafe {
+                    let m = V::mask(k, h);
+                    let at = q * h + k;
+                    let x = V::load(m, g.add(at)).add(V::load(m, b.add(at)));
+                    let y = match (q, TANH) {
+                        (3, true) => tanh(x),
+                        (3, false) => sigmoid(x.add(x)),
+                        _ => sigmoid(x),
+                    };
+                    y.store(m, g.add(at));
                 }
             }
         }
@@ -455,7 +514,8 @@ mod x86 {
         }
     }
 
-    /// See [`super::cell_forward_approx`].
+    /// See [`super::cell_forward_approx`]. Two passes, as [`cell_infer`]: the gates of every row
+    /// activated in place, then the cell, `tanh(c)` and the hidden state.
     #[inline(always)]
     unsafe fn cell<V: Lanes>(
         gt: &mut [f32],
@@ -471,29 +531,28 @@ mod x86 {
         let (g, b) = (gt.as_mut_ptr(), bias.as_ptr());
         let (c, tc, hh) = (ct.as_mut_ptr(), tct.as_mut_ptr(), ht.as_mut_ptr());
         let cp = c_prev.map(|c| c.as_ptr());
+        // SAFETY (both passes): every lane the masks keep lies inside row j of its slice (the caller
+        // checked the sizes); masked lanes are neither read nor written; the caller runs on V's
+        // instruction set.
         for j in 0..rows {
-            // SAFETY: every lane the masks keep lies inside row j of its slice (the caller checked the
-            // sizes); masked lanes are neither read nor written; the caller runs on V's instruction set.
+            unsafe { activate_gates::<V, true>(g.add(j * g4), b, h) };
+        }
+        for j in 0..rows {
             unsafe {
                 let g = g.add(j * g4);
                 for k in (0..h).step_by(V::N) {
                     let m = V::mask(k, h);
-                    let gate =
-                        |q: usize| V::load(m, g.add(q * h + k)).add(V::load(m, b.add(q * h + k)));
-                    let (gi, go, gf) = (sigmoid(gate(0)), sigmoid(gate(1)), sigmoid(gate(2)));
-                    let gc = tanh(gate(3));
-                    for (q, v) in [gi, go, gf, gc].into_iter().enumerate() {
-                        v.store(m, g.add(q * h + k));
-                    }
+                    let gate = |q: usize| V::load(m, g.add(q * h + k));
                     let at = j * h + k;
+                    let (gi, gc) = (gate(0), gate(3));
                     let cn = match cp {
-                        Some(cp) => gf.fmadd(V::load(m, cp.add(at)), gi.mul(gc)),
+                        Some(cp) => gate(2).fmadd(V::load(m, cp.add(at)), gi.mul(gc)),
                         None => gi.mul(gc),
                     };
                     let t = tanh(cn);
                     cn.store(m, c.add(at));
                     t.store(m, tc.add(at));
-                    go.mul(t).store(m, hh.add(at));
+                    gate(1).mul(t).store(m, hh.add(at));
                 }
             }
         }
@@ -533,7 +592,7 @@ mod x86 {
             /// `4h` (`bias`) and `rows × h` (`ct`, `ht`) values.
             #[target_feature(enable = $feature)]
             pub(super) unsafe fn $infer(
-                gt: &[f32],
+                gt: &mut [f32],
                 bias: &[f32],
                 ct: &mut [f32],
                 fresh: bool,
