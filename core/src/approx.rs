@@ -48,7 +48,8 @@ pub fn cell_forward_approx(
 /// c; left unspecified afterwards), the new cell state replaces the previous one in `c` (or starts from zero when
 /// `fresh`) and the hidden state goes to `ht`. On the fast paths both tanh are `2·σ(2x) − 1`, one `exp`
 /// where [`cell_forward_approx`] takes an `exp` and a polynomial and chooses (an absolute error of
-/// about 10⁻⁶ near 0 instead of a relative one; the native engine is checked against tract at load); the
+/// about 10⁻⁶ near 0 instead of a relative one; the native engine is checked against tract at load),
+/// and every `exp` is a leaner one (a one-constant reduction and a degree-5 polynomial); the
 /// portable path computes what [`crate::kernels::cell_forward_impl`] does. Panics if the CPU cannot run
 /// `kernel`.
 pub fn cell_infer_approx(
@@ -127,10 +128,10 @@ pub fn sigmoid_slice_approx(kernel: Kernel, v: &mut [f32]) {
     match kernel {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU supports AVX-512F.
-        Kernel::Avx512 => unsafe { x86::map512::<false>(v) },
+        Kernel::Avx512 => unsafe { x86::map512::<{ x86::SIGMOID }>(v) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU supports AVX2 and FMA.
-        Kernel::Avx2Fma => unsafe { x86::map256::<false>(v) },
+        Kernel::Avx2Fma => unsafe { x86::map256::<{ x86::SIGMOID }>(v) },
         _ => crate::fastmath::sigmoid_slice(v),
     }
 }
@@ -145,10 +146,10 @@ pub fn tanh_slice_approx(kernel: Kernel, v: &mut [f32]) {
     match kernel {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU supports AVX-512F.
-        Kernel::Avx512 => unsafe { x86::map512::<true>(v) },
+        Kernel::Avx512 => unsafe { x86::map512::<{ x86::TANH }>(v) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU supports AVX2 and FMA.
-        Kernel::Avx2Fma => unsafe { x86::map256::<true>(v) },
+        Kernel::Avx2Fma => unsafe { x86::map256::<{ x86::TANH }>(v) },
         _ => crate::fastmath::tanh_slice(v),
     }
 }
@@ -418,11 +419,51 @@ mod x86 {
         }
     }
 
-    /// tanh as `2·σ(2x) − 1`: one `exp`, no branch, an absolute error of about 10⁻⁶.
+    /// ln 2 rounded to f32, for the one-constant reduction of [`exp_lean`].
+    const LN2: f32 = std::f32::consts::LN_2;
+
+    /// A degree-5 polynomial for e^r on |r| ≤ ln2/2, highest degree first: minimax in relative error
+    /// (fitted by iteratively reweighted least squares; 7.5·10⁻⁸ in exact arithmetic, 1.9·10⁻⁷ in f32
+    /// Horner form), where Cephes' `expf` spends two more multiplies and an add on 1 + r + r²·P(r).
+    const EXP5: [f32; 6] = [
+        8.297_655e-3,
+        4.191_538e-2,
+        1.666_757_5e-1,
+        4.999_889_5e-1,
+        9.999_997e-1,
+        1.000_000_1,
+    ];
+
+    /// e^x for inference's sigmoid: one multiply-add of range reduction (its error, n·2·10⁻⁹, matters
+    /// only where σ has saturated) and [`EXP5`] in Horner form: five multiply-adds after the reduction,
+    /// where [`exp`] takes nine operations.
+    #[inline(always)]
+    unsafe fn exp_lean<V: Lanes>(x: V) -> V {
+        // SAFETY: as `exp`.
+        unsafe {
+            let x = x.clamp(EXP_LO, EXP_HI);
+            let (n, t) = x.exp_split();
+            let r = n.fnmadd(V::splat(LN2), x);
+            let p = EXP5[1..]
+                .iter()
+                .fold(V::splat(EXP5[0]), |p, c| p.fmadd(r, V::splat(*c)));
+            p.scale(n, t)
+        }
+    }
+
+    /// σ(x) on [`exp_lean`]: within about 2·10⁻⁷ of the exact value (σ's error is at most a quarter
+    /// of `exp`'s relative one), for the inference step only (the trainer keeps [`sigmoid`]).
+    #[inline(always)]
+    unsafe fn sigmoid_lean<V: Lanes>(x: V) -> V {
+        // SAFETY: as `exp`.
+        unsafe { recip(exp_lean(x.mul(V::splat(-1.0))).add(V::splat(1.0))) }
+    }
+
+    /// tanh as `2·σ(2x) − 1` on [`sigmoid_lean`]: one `exp`, no branch, an absolute error of about 10⁻⁶.
     #[inline(always)]
     unsafe fn tanh_by_sigmoid<V: Lanes>(x: V) -> V {
         // SAFETY: as `exp`.
-        unsafe { sigmoid(x.add(x)).fmadd(V::splat(2.0), V::splat(-1.0)) }
+        unsafe { sigmoid_lean(x.add(x)).fmadd(V::splat(2.0), V::splat(-1.0)) }
     }
 
     /// See [`super::cell_infer_approx`]. Two passes: the first activates every gate of every row in
@@ -473,8 +514,9 @@ mod x86 {
     }
 
     /// Activates one row's gates in place (`g`: pre-activations i, o, f, c of `h` units each, `b` their
-    /// biases): σ(x + b) for i, o and f; for c, `tanh(x + b)` when `TANH`, else σ(2(x + b)) (the
-    /// inference step's `2·σ(2x) − 1` before its last multiply-add).
+    /// biases). When `TANH` (the trainer's step): σ(x + b) for i, o and f and `tanh(x + b)` for c.
+    /// Otherwise (inference's): [`sigmoid_lean`] of x + b for i, o and f and of 2(x + b) for c (the
+    /// step's `2·σ(2x) − 1` before its last multiply-add).
     ///
     /// # Safety
     /// `g` and `b` must hold `4h` values; the CPU must run V's instruction set.
@@ -489,8 +531,9 @@ mod x86 {
                     let x = V::load(m, g.add(at)).add(V::load(m, b.add(at)));
                     let y = match (q, TANH) {
                         (3, true) => tanh(x),
-                        (3, false) => sigmoid(x.add(x)),
-                        _ => sigmoid(x),
+                        (3, false) => sigmoid_lean(x.add(x)),
+                        (_, true) => sigmoid(x),
+                        (_, false) => sigmoid_lean(x),
                     };
                     y.store(m, g.add(at));
                 }
@@ -498,9 +541,14 @@ mod x86 {
         }
     }
 
-    /// `v = tanh(v)` when `TANH`, else `v = sigmoid(v)`.
+    /// [`map`]'s functions: the trainer's σ and tanh, and inference's σ.
+    pub(super) const SIGMOID: u8 = 0;
+    pub(super) const TANH: u8 = 1;
+    pub(super) const SIGMOID_LEAN: u8 = 2;
+
+    /// `v = f(v)` for the function `F` names ([`SIGMOID`], [`TANH`] or [`SIGMOID_LEAN`]).
     #[inline(always)]
-    unsafe fn map<V: Lanes, const TANH: bool>(v: &mut [f32]) {
+    unsafe fn map<V: Lanes, const F: u8>(v: &mut [f32]) {
         let n = v.len();
         let p = v.as_mut_ptr();
         for k in (0..n).step_by(V::N) {
@@ -508,7 +556,11 @@ mod x86 {
             unsafe {
                 let m = V::mask(k, n);
                 let x = V::load(m, p.add(k));
-                let y = if TANH { tanh(x) } else { sigmoid(x) };
+                let y = match F {
+                    TANH => tanh(x),
+                    SIGMOID_LEAN => sigmoid_lean(x),
+                    _ => sigmoid(x),
+                };
                 y.store(m, p.add(k));
             }
         }
@@ -558,16 +610,17 @@ mod x86 {
         }
     }
 
-    /// The entry points for one instruction set: `$map` (`v = tanh(v)` when `TANH`, else
-    /// `v = sigmoid(v)`) and `$cell` (see [`super::cell_forward_approx`]) on lanes `$v`.
+    /// The entry points for one instruction set on lanes `$v`: `$map` (`v = f(v)`, `F` naming f as for
+    /// [`map`]), `$cell` (see [`super::cell_forward_approx`]) and `$infer` (see
+    /// [`super::cell_infer_approx`]).
     macro_rules! entry_points {
         ($feature:literal, $v:ty, $map:ident, $cell:ident, $infer:ident) => {
             /// # Safety
             #[doc = concat!("The CPU must support ", $feature, ".")]
             #[target_feature(enable = $feature)]
-            pub(super) unsafe fn $map<const TANH: bool>(v: &mut [f32]) {
+            pub(super) unsafe fn $map<const F: u8>(v: &mut [f32]) {
                 // SAFETY: the instruction set is enabled here.
-                unsafe { map::<$v, TANH>(v) }
+                unsafe { map::<$v, F>(v) }
             }
 
             /// # Safety
@@ -650,6 +703,28 @@ mod tests {
                     err <= 4e-7 * want.max(1e-30) + 1e-38,
                     "{kernel} sigmoid({x}) = {y}, libm {want}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn the_inference_sigmoid_is_within_6e7_of_libm_on_every_fast_kernel() {
+        let xs = grid();
+        for kernel in kernels() {
+            let mut v = xs.clone();
+            match kernel {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `kernels()` lists only what this CPU runs.
+                Kernel::Avx512 => unsafe { x86::map512::<{ x86::SIGMOID_LEAN }>(&mut v) },
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: as above.
+                Kernel::Avx2Fma => unsafe { x86::map256::<{ x86::SIGMOID_LEAN }>(&mut v) },
+                _ => continue,
+            }
+            for (x, y) in xs.iter().zip(&v) {
+                let want = 1.0 / (1.0 + (-(*x as f64)).exp());
+                let err = (*y as f64 - want).abs() / want.max(1e-30);
+                assert!(err <= 6e-7, "{kernel} sigmoid_lean({x}) = {y}, libm {want}");
             }
         }
     }
