@@ -6,7 +6,8 @@
 //! [`crate::kernels::cell_forward_impl`], which the portable kernel runs, and between the two fast paths,
 //! by a few units in the last place (the tests bound it), so a model trained on one CPU is not bit for
 //! bit the one another CPU trains; the native engine is still checked against tract at load. Inference
-//! has a leaner step of its own ([`cell_infer_approx`]), which keeps only the cell and hidden states.
+//! has a leaner step of its own ([`cell_infer_approx`]), which keeps only the cell and hidden states and
+//! takes a leaner `exp` (a degree-5 polynomial after a one-constant reduction).
 
 use crate::kernels::{cell_forward_impl, Kernel};
 
