@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's test command: formatting, lints, every Rust test on both inference backends, and the C# client
+# The README's test command: formatting, lints, rustdoc, every Rust test on both inference backends, and the C# client
 # tests against the real server and bridge. Installs what it needs (a Python venv with onnx/onnxruntime,
 # haproxy, and mono/nunit with apt) when absent.
 set -euo pipefail
@@ -26,6 +26,9 @@ fi
 
 step "cargo clippy"
 cargo clippy --workspace --all-targets --features iart/ort -- -D warnings
+
+step "cargo doc (a broken intra-doc link or stray HTML in a doc comment fails)"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
 
 step "cargo test (tract and ort backends)"
 cargo build -p fakehd

@@ -9,7 +9,7 @@
 //! vectors) and a portable plain-Rust one that auto-vectorises for the baseline ISA and runs anywhere. All
 //! three sum in the same order ([`KC`]-deep blocks, each summed front to back), so the two FMA kernels
 //! agree bit for bit and the portable one differs only by rounding each product. The trainer's backward
-//! gate loop gets an AVX-512 or AVX2 clone following the chosen kernel through [`multiversion!`] (same
+//! gate loop gets an AVX-512 or AVX2 clone following the chosen kernel through `multiversion!` (same
 //! IEEE operations, no FMA contraction, so bit-identical to the portable build); the forward cell step
 //! ([`cell_forward_impl`]) is the portable one, and [`crate::approx`] has its fast paths.
 

@@ -47,10 +47,10 @@ pub struct ServeArgs {
     /// Address to listen on.
     #[arg(long, default_value = "127.0.0.1:5555")]
     pub addr: SocketAddr,
-    /// Models directory: default.onnx, <patient>/current, <patient>/<name>.onnx.
+    /// Models directory: `default.onnx`, `<patient>/current`, `<patient>/<name>.onnx`.
     #[arg(long, default_value = "models")]
     pub models: PathBuf,
-    /// Data directory for recordings (<patient>/<session>.csv + .json); created if missing.
+    /// Data directory for recordings (`<patient>/<session>.csv` + `.json`); created if missing.
     #[arg(long, default_value = "data")]
     pub data: PathBuf,
     /// File whose first line is the shared secret every HELLO must carry (else the `IART_TOKEN`

@@ -1,7 +1,7 @@
 //! `iart demo`: the whole closed loop on one machine, in one command. It starts the assist server on the
 //! shipped default model (in-process on `127.0.0.1:0`, recording under `<out>/data/`) and the haptic
 //! bridge on the simulated Touch (in-process on `127.0.0.1:0`; its simulated patient's hand is moved by
-//! the assistance force), then plays the Unity task with the harness client over real TCP (see [`play`]):
+//! the assistance force), then plays the Unity task with the harness client over real TCP (see [`mod@play`]):
 //! DEVICE_STATE → STATE with a simulated therapist's shadow label, DECISION → ASSIST. After the chosen
 //! time it prints a summary — time assisted, agreement with the simulated therapist (accuracy, TPR, TNR),
 //! mean error with and without assistance, decision latency — and writes `<out>/path.png` (the path over
@@ -9,7 +9,7 @@
 //!
 //! # Layout
 //! - [`phase`] — the task's tracking/returning phase from the cursor (the C# `TaskPhase`, see there).
-//! - [`play`] — the harness as the Unity task, between the server and the bridge.
+//! - [`mod@play`] — the harness as the Unity task, between the server and the bridge.
 //! - [`summary`] — the figures, from the samples.
 //! - [`plot`] — `path.png`.
 //! - this file — flags ([`DemoArgs`] → [`DemoOptions`]), in-process processes, outputs ([`run`], [`run_demo`]).
@@ -585,7 +585,7 @@ impl LocalBridge {
     }
 }
 
-/// [`play`] within its time budget: the run, the first-STATE and BYE timeouts and 10 s of slack.
+/// [`fn@play`] within its time budget: the run, the first-STATE and BYE timeouts and 10 s of slack.
 pub async fn play_in_time(spec: PlaySpec<'_>) -> anyhow::Result<Played> {
     let budget = Duration::from_secs_f64(spec.seconds)
         + play::FIRST_STATE_TIMEOUT

@@ -5,9 +5,9 @@
 //!
 //! # Layout
 //! - [`client`]: connect, HELLO/WELCOME, send/receive frames with the protocol crate's codec.
-//! - [`replay`]: `iart harness replay` — [`replay::replay`], [`replay::replay_file`].
-//! - [`load`]: `iart harness load` — [`load::load`], [`load::synthetic_state`].
-//! - [`model_util`]: [`model_util::write_random_model`] (`iart harness make-model`).
+//! - [`mod@replay`]: `iart harness replay` — [`replay::replay`], [`replay::replay_file`].
+//! - [`mod@load`]: `iart harness load` — [`load::load`], [`load::synthetic_state`].
+//! - [`model_util`]: [`model_util::register_random_model`] (`iart harness make-model`).
 //! - [`cli`]: flags and [`cli::run_harness`].
 
 pub mod cli;

@@ -21,7 +21,7 @@ pub struct ReportArgs {
     pub data: PathBuf,
     /// Assist-mode recordings to report on (instead of, or with, --patient).
     pub recordings: Vec<PathBuf>,
-    /// Output folder for report.md and the timeline PNGs (default: reports/<patient> or reports/).
+    /// Output folder for report.md and the timeline PNGs (default: `reports/<patient>` or `reports/`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print the figures as JSON.
