@@ -452,8 +452,8 @@ mod x86 {
         }
     }
 
-    /// σ(x) on [`exp_lean`]: within about 2·10⁻⁷ of the exact value (σ's error is at most a quarter
-    /// of `exp`'s relative one), for the inference step only (the trainer keeps [`sigmoid`]).
+    /// σ(x) on [`exp_lean`], for the inference step only (the trainer keeps [`sigmoid`]): its relative
+    /// error is at most `exp`'s plus the reciprocal's, and the tests bound it at 6·10⁻⁷.
     #[inline(always)]
     unsafe fn sigmoid_lean<V: Lanes>(x: V) -> V {
         // SAFETY: as `exp`.
