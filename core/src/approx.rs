@@ -373,6 +373,18 @@ mod x86 {
         }
     }
 
+    /// The polynomial with coefficients `c` (highest degree first) at `x`, in Horner form: one fused
+    /// multiply-add per coefficient after the first.
+    #[inline(always)]
+    unsafe fn horner<V: Lanes>(x: V, c: &[f32]) -> V {
+        // SAFETY: as `exp`.
+        unsafe {
+            c[1..]
+                .iter()
+                .fold(V::splat(c[0]), |p, c| p.fmadd(x, V::splat(*c)))
+        }
+    }
+
     /// e^x (clamped as [`crate::fastmath::exp`]).
     #[inline(always)]
     unsafe fn exp<V: Lanes>(x: V) -> V {
@@ -382,10 +394,10 @@ mod x86 {
             let (n, t) = x.exp_split();
             let r = n.fnmadd(V::splat(LN2_HI), x);
             let r = n.fnmadd(V::splat(LN2_LO), r);
-            let p = EXP_P[1..]
-                .iter()
-                .fold(V::splat(EXP_P[0]), |p, c| p.fmadd(r, V::splat(*c)));
-            p.fmadd(r.mul(r), r).add(V::splat(1.0)).scale(n, t)
+            horner(r, &EXP_P)
+                .fmadd(r.mul(r), r)
+                .add(V::splat(1.0))
+                .scale(n, t)
         }
     }
 
@@ -413,9 +425,7 @@ mod x86 {
             let r = recip(exp(a.add(a)).add(V::splat(1.0)));
             let big = V::splat(2.0).fnmadd(r, V::splat(1.0)).with_sign_of(x);
             let z = x.mul(x);
-            let p = TANH_P[1..]
-                .iter()
-                .fold(V::splat(TANH_P[0]), |p, c| p.fmadd(z, V::splat(*c)));
+            let p = horner(z, &TANH_P);
             big.select_below(a, TANH_SMALL, p.mul(z).fmadd(x, x))
         }
     }
@@ -445,10 +455,7 @@ mod x86 {
             let x = x.clamp(EXP_LO, EXP_HI);
             let (n, t) = x.exp_split();
             let r = n.fnmadd(V::splat(LN2), x);
-            let p = EXP5[1..]
-                .iter()
-                .fold(V::splat(EXP5[0]), |p, c| p.fmadd(r, V::splat(*c)));
-            p.scale(n, t)
+            horner(r, &EXP5).scale(n, t)
         }
     }
 
