@@ -182,10 +182,14 @@ mod x86 {
         /// `c − self · b`, fused.
         unsafe fn fnmadd(self, b: Self, c: Self) -> Self;
         unsafe fn clamp(self, lo: f32, hi: f32) -> Self;
-        /// `(n, t)` with n = round(self · log₂e) as a float and `t` whatever [`Lanes::scale`] needs.
-        unsafe fn exp_split(self) -> (Self, Self);
+        /// `(n, t)` with n = round(self · `log2e`) as a float (`log2e` is ±log₂e) and `t` whatever
+        /// [`Lanes::scale`] needs.
+        unsafe fn exp_split(self, log2e: f32) -> (Self, Self);
         /// `self · 2ⁿ` for the `(n, t)` of [`Lanes::exp_split`].
         unsafe fn scale(self, n: Self, t: Self) -> Self;
+        /// As [`Lanes::scale`] where `self · 2ⁿ` is a normal number; some value below 2⁻¹²⁶ where it
+        /// would be smaller (cheaper where the exponent can be added to the bits).
+        unsafe fn scale_normal(self, n: Self, t: Self) -> Self;
         /// The hardware's estimate of `1/self`.
         unsafe fn recip_estimate(self) -> Self;
         unsafe fn abs(self) -> Self;
@@ -257,14 +261,18 @@ mod x86 {
             _mm512_max_ps
         );
         #[inline(always)]
-        unsafe fn exp_split(self) -> (Self, Self) {
+        unsafe fn exp_split(self, log2e: f32) -> (Self, Self) {
             let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
-                _mm512_mul_ps(self, _mm512_set1_ps(LOG2E)),
+                _mm512_mul_ps(self, _mm512_set1_ps(log2e)),
             );
             (n, n)
         }
         #[inline(always)]
         unsafe fn scale(self, n: Self, _t: Self) -> Self {
+            _mm512_scalef_ps(self, n)
+        }
+        #[inline(always)]
+        unsafe fn scale_normal(self, n: Self, _t: Self) -> Self {
             _mm512_scalef_ps(self, n)
         }
         #[inline(always)]
@@ -342,9 +350,9 @@ mod x86 {
             _mm256_max_ps
         );
         #[inline(always)]
-        unsafe fn exp_split(self) -> (Self, Self) {
+        unsafe fn exp_split(self, log2e: f32) -> (Self, Self) {
             // Adding 1.5·2²³ rounds to an integer held in the low mantissa bits of `t`.
-            let t = _mm256_fmadd_ps(self, _mm256_set1_ps(LOG2E), _mm256_set1_ps(ROUND_MAGIC));
+            let t = _mm256_fmadd_ps(self, _mm256_set1_ps(log2e), _mm256_set1_ps(ROUND_MAGIC));
             (_mm256_sub_ps(t, _mm256_set1_ps(ROUND_MAGIC)), t)
         }
         #[inline(always)]
@@ -353,6 +361,13 @@ mod x86 {
             let ni = _mm256_sub_epi32(_mm256_castps_si256(t), _mm256_set1_epi32(0x4B40_0000));
             let pow = _mm256_slli_epi32::<23>(_mm256_add_epi32(ni, _mm256_set1_epi32(127)));
             _mm256_mul_ps(self, _mm256_castsi256_ps(pow))
+        }
+        #[inline(always)]
+        unsafe fn scale_normal(self, _n: Self, t: Self) -> Self {
+            // `t`'s bits are 0x4B40_0000 + n, whose low 9 bits are n's: shifted by 23 they are n in
+            // the exponent field, added to `self`'s (exact while the result stays normal).
+            let e = _mm256_slli_epi32::<23>(_mm256_castps_si256(t));
+            _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(self), e))
         }
         #[inline(always)]
         unsafe fn recip_estimate(self) -> Self {
@@ -391,7 +406,7 @@ mod x86 {
         // SAFETY: the caller runs on V's instruction set (the contract of every `Lanes` method).
         unsafe {
             let x = x.clamp(EXP_LO, EXP_HI);
-            let (n, t) = x.exp_split();
+            let (n, t) = x.exp_split(LOG2E);
             let r = n.fnmadd(V::splat(LN2_HI), x);
             let r = n.fnmadd(V::splat(LN2_LO), r);
             horner(r, &EXP_P)
@@ -445,26 +460,31 @@ mod x86 {
         1.000_000_1,
     ];
 
-    /// e^x for inference's sigmoid: one multiply-add of range reduction (its error, n·2·10⁻⁹, matters
-    /// only where σ has saturated) and [`EXP5`] in Horner form: five multiply-adds after the reduction,
-    /// where [`exp`] takes nine operations.
+    /// [`EXP5`] at −s: its odd coefficients negated.
+    const EXP5_NEG: [f32; 6] = [-EXP5[0], EXP5[1], -EXP5[2], EXP5[3], -EXP5[4], EXP5[5]];
+
+    /// e^(−x) for inference's sigmoid: one multiply-add of range reduction (its error, n·2·10⁻⁹,
+    /// matters only where σ has saturated) and [`EXP5`] in Horner form: five multiply-adds after the
+    /// reduction, where [`exp`] takes nine operations. The negation is folded into the constants (the
+    /// reduced argument is s = x + n·ln2 = −r, and the polynomial is read at −s), which changes no bit
+    /// of a result that is a normal number.
     #[inline(always)]
-    unsafe fn exp_lean<V: Lanes>(x: V) -> V {
+    unsafe fn exp_neg_lean<V: Lanes>(x: V) -> V {
         // SAFETY: as `exp`.
         unsafe {
-            let x = x.clamp(EXP_LO, EXP_HI);
-            let (n, t) = x.exp_split();
-            let r = n.fnmadd(V::splat(LN2), x);
-            horner(r, &EXP5).scale(n, t)
+            let x = x.clamp(-EXP_HI, -EXP_LO);
+            let (n, t) = x.exp_split(-LOG2E);
+            let s = n.fmadd(V::splat(LN2), x);
+            horner(s, &EXP5_NEG).scale_normal(n, t)
         }
     }
 
-    /// σ(x) on [`exp_lean`], for the inference step only (the trainer keeps [`sigmoid`]): its relative
-    /// error is at most `exp`'s plus the reciprocal's, and the tests bound it at 6·10⁻⁷.
+    /// σ(x) on [`exp_neg_lean`], for the inference step only (the trainer keeps [`sigmoid`]): its
+    /// relative error is at most `exp`'s plus the reciprocal's, and the tests bound it at 6·10⁻⁷.
     #[inline(always)]
     unsafe fn sigmoid_lean<V: Lanes>(x: V) -> V {
         // SAFETY: as `exp`.
-        unsafe { recip(exp_lean(x.mul(V::splat(-1.0))).add(V::splat(1.0))) }
+        unsafe { recip(exp_neg_lean(x).add(V::splat(1.0))) }
     }
 
     /// tanh as `2·σ(2x) − 1` on [`sigmoid_lean`]: one `exp`, no branch, an absolute error of about 10⁻⁶.
@@ -530,11 +550,12 @@ mod x86 {
     /// `g` and `b` must hold `4h` values; the CPU must run V's instruction set.
     #[inline(always)]
     unsafe fn activate_gates<V: Lanes, const TANH: bool>(g: *mut f32, b: *const f32, h: usize) {
-        for q in 0..4 {
-            for k in (0..h).step_by(V::N) {
+        // The four gates of the same units side by side: four independent chains in one loop body.
+        for k in (0..h).step_by(V::N) {
+            let m = V::mask(k, h);
+            for q in 0..4 {
                 // SAFETY: the mask keeps every lane inside the row (the caller's contract).
                 unsafe {
-                    let m = V::mask(k, h);
                     let at = q * h + k;
                     let x = V::load(m, g.add(at)).add(V::load(m, b.add(at)));
                     let y = match (q, TANH) {

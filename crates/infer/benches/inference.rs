@@ -3,7 +3,9 @@
 //! with `ORT_DYLIB_PATH` set) and the plain-f64 reference forward, at batch 1, 30 and 64; then the shipped
 //! default model (the 5 × 16 committee) on the same engines at the same batch sizes, and one session's
 //! decision on it per new sample, recomputing the window against the native stream (`session_default_model`,
-//! per kernel). Criterion reports time per call and windows per second. Also times the batch sizes around the tract pad/single-window crossover
+//! per kernel), and one decision per call round robin over 1, 100 and 1,000 sessions each on its own
+//! random committee (`sessions_own_models`: a clinic's load, whose weights and lane states are cold by
+//! the time a session comes round again). Criterion reports time per call and windows per second. Also times the batch sizes around the tract pad/single-window crossover
 //! (`PAD_CROSSOVER`).
 //!
 //! `cargo bench -p iart-infer --bench inference [--features ort]`
@@ -12,10 +14,11 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use iart_core::kernels::Kernel;
+use iart_core::kernels::{self, Kernel};
 use iart_infer::{load_policy, NativePolicy};
 use iart_model::{
-    reference_forward, synthetic_meta, synthetic_windows, write_onnx, Backend, LstmWeights, Policy,
+    random_committee_weights, random_meta, reference_forward, synthetic_meta, synthetic_windows,
+    write_onnx, Backend, LstmWeights, Policy,
 };
 
 const HIDDEN: usize = 100;
@@ -94,6 +97,34 @@ fn bench(c: &mut Criterion) {
                 t += 1;
                 let sample: [f32; 7] = shipped_windows[k * 7..k * 7 + 7].try_into().expect("7");
                 stream.push(black_box(&sample))
+            })
+        });
+    }
+    group.finish();
+
+    // Many sessions, each on its own model (a clinic's load): one decision per call, round robin over
+    // `n` streams on `n` distinct committees shaped like `iart harness make-models` writes, so the
+    // weights and lane states of one session are cold by the time it is served again.
+    let mut group = c.benchmark_group("sessions_own_models");
+    group.throughput(Throughput::Elements(1));
+    for n in [1usize, 100, 1000] {
+        let mut streams: Vec<_> = (0..n as u64)
+            .map(|seed| {
+                let w = random_committee_weights(80, 5, seed);
+                let m = random_meta(80, 60, seed);
+                NativePolicy::from_parts(&shipped, format!("r{seed}"), &w, m, kernels::kernel())
+                    .window_stream()
+            })
+            .collect();
+        let samples = shipped_windows.len() / 7;
+        let mut t = 0usize;
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                let k = t % samples;
+                let s = &mut streams[t % n];
+                t += 1;
+                let sample: [f32; 7] = shipped_windows[k * 7..k * 7 + 7].try_into().expect("7");
+                s.push(black_box(&sample))
             })
         });
     }
