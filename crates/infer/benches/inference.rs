@@ -107,18 +107,24 @@ fn bench(c: &mut Criterion) {
     // weights and lane states of one session are cold by the time it is served again.
     let mut group = c.benchmark_group("sessions_own_models");
     group.throughput(Throughput::Elements(1));
+    let samples = shipped_windows.len() / 7;
     for n in [1usize, 100, 1000] {
-        let mut streams: Vec<_> = (0..n as u64)
-            .map(|seed| {
-                let w = random_committee_weights(80, 5, seed);
-                let m = random_meta(80, 60, seed);
-                NativePolicy::from_parts(&shipped, format!("r{seed}"), &w, m, kernels::kernel())
-                    .window_stream()
-            })
-            .collect();
-        let samples = shipped_windows.len() / 7;
+        // Built at the first call (criterion calls the routine once per sample), so that a filter
+        // that skips the group does not pay for 1,000 models.
+        let mut built = None;
         let mut t = 0usize;
-        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, &n| {
+            let streams: &mut Vec<_> = built.get_or_insert_with(|| {
+                (0..n as u64)
+                    .map(|seed| {
+                        let w = random_committee_weights(80, 5, seed);
+                        let m = random_meta(80, 60, seed);
+                        let k = kernels::kernel();
+                        NativePolicy::from_parts(&shipped, format!("r{seed}"), &w, m, k)
+                            .window_stream()
+                    })
+                    .collect()
+            });
             b.iter(|| {
                 let k = t % samples;
                 let s = &mut streams[t % n];
