@@ -467,7 +467,8 @@ mod x86 {
     /// matters only where σ has saturated) and [`EXP5`] in Horner form: five multiply-adds after the
     /// reduction, where [`exp`] takes nine operations. The negation is folded into the constants (the
     /// reduced argument is s = x + n·ln2 = −r, and the polynomial is read at −s), which changes no bit
-    /// of a result that is a normal number.
+    /// for any x but NaN: the clamp takes a NaN to its lower bound, now −88.3 where it was −87.3 for
+    /// −x (the reader's and the server's checks keep NaN out of every gate).
     #[inline(always)]
     unsafe fn exp_neg_lean<V: Lanes>(x: V) -> V {
         // SAFETY: as `exp`.
