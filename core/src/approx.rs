@@ -92,15 +92,7 @@ fn cell_infer_portable(
 ) {
     let g4 = 4 * h;
     for (j, g) in gt.chunks_exact_mut(g4).enumerate() {
-        for (x, b) in g.iter_mut().zip(bias) {
-            *x += b;
-        }
-        let (sig, cand) = g.split_at_mut(3 * h);
-        crate::fastmath::sigmoid_slice(sig);
-        crate::fastmath::tanh_slice(cand);
-        let (gi, rest) = g.split_at(h);
-        let (go, rest) = rest.split_at(h);
-        let (gf, gc) = rest.split_at(h);
+        let (gi, go, gf, gc) = crate::kernels::activate_row_exact(g, bias, h);
         let c = &mut c[j * h..(j + 1) * h];
         let hh = &mut ht[j * h..(j + 1) * h];
         // Two loops, as `cell_forward_impl`: each vectorises.
@@ -122,24 +114,21 @@ fn cell_infer_portable(
 /// `v[k] = sigmoid(v[k])` on `kernel`'s fast path (the exact [`crate::fastmath::sigmoid`] on the
 /// portable one). Panics if the CPU cannot run `kernel`.
 pub fn sigmoid_slice_approx(kernel: Kernel, v: &mut [f32]) {
-    assert!(
-        kernel.supported(),
-        "this CPU cannot run the {kernel} kernel"
-    );
-    match kernel {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU supports AVX-512F.
-        Kernel::Avx512 => unsafe { x86::map512::<{ x86::SIGMOID }>(v) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU supports AVX2 and FMA.
-        Kernel::Avx2Fma => unsafe { x86::map256::<{ x86::SIGMOID }>(v) },
-        _ => crate::fastmath::sigmoid_slice(v),
-    }
+    map_slice::<SIGMOID>(kernel, v, crate::fastmath::sigmoid_slice)
 }
 
 /// `v[k] = tanh(v[k])` on `kernel`'s fast path (the exact [`crate::fastmath::tanh`] on the portable
 /// one). Panics if the CPU cannot run `kernel`.
 pub fn tanh_slice_approx(kernel: Kernel, v: &mut [f32]) {
+    map_slice::<TANH>(kernel, v, crate::fastmath::tanh_slice)
+}
+
+/// Which function a fast-path map computes (see `x86::map`): the trainer's σ and tanh, and inference's σ.
+const SIGMOID: u8 = 0;
+const TANH: u8 = 1;
+
+/// `v = f(v)` for the function `F` names on `kernel`'s fast path, `portable` on the portable kernel.
+fn map_slice<const F: u8>(kernel: Kernel, v: &mut [f32], portable: fn(&mut [f32])) {
     assert!(
         kernel.supported(),
         "this CPU cannot run the {kernel} kernel"
@@ -147,17 +136,19 @@ pub fn tanh_slice_approx(kernel: Kernel, v: &mut [f32]) {
     match kernel {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU supports AVX-512F.
-        Kernel::Avx512 => unsafe { x86::map512::<{ x86::TANH }>(v) },
+        Kernel::Avx512 => unsafe { x86::map512::<F>(v) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU supports AVX2 and FMA.
-        Kernel::Avx2Fma => unsafe { x86::map256::<{ x86::TANH }>(v) },
-        _ => crate::fastmath::tanh_slice(v),
+        Kernel::Avx2Fma => unsafe { x86::map256::<F>(v) },
+        _ => portable(v),
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use std::arch::x86_64::*;
+
+    use super::TANH;
 
     use crate::fastmath::{
         EXP_HI, EXP_LO, EXP_P, LN2_HI, LN2_LO, LOG2E, ROUND_MAGIC, TANH_P, TANH_SMALL,
@@ -571,12 +562,10 @@ mod x86 {
         }
     }
 
-    /// [`map`]'s functions: the trainer's σ and tanh, and inference's σ.
-    pub(super) const SIGMOID: u8 = 0;
-    pub(super) const TANH: u8 = 1;
+    /// Inference's σ, for [`map`] (only the tests map it over a slice).
     pub(super) const SIGMOID_LEAN: u8 = 2;
 
-    /// `v = f(v)` for the function `F` names ([`SIGMOID`], [`TANH`] or [`SIGMOID_LEAN`]).
+    /// `v = f(v)` for the function `F` names ([`super::SIGMOID`], [`TANH`] or [`SIGMOID_LEAN`]).
     #[inline(always)]
     unsafe fn map<V: Lanes, const F: u8>(v: &mut [f32]) {
         let n = v.len();

@@ -725,6 +725,26 @@ macro_rules! multiversion {
     };
 }
 
+/// One row's gates activated in place with [`crate::fastmath`]'s exact functions: `bias` added, σ on the
+/// input, output and forget gates, tanh on the candidate. Returns the four gates `(i, o, f, c)`, `h` each.
+#[inline(always)]
+pub(crate) fn activate_row_exact<'a>(
+    g: &'a mut [f32],
+    bias: &[f32],
+    h: usize,
+) -> (&'a [f32], &'a [f32], &'a [f32], &'a [f32]) {
+    for (x, b) in g.iter_mut().zip(bias) {
+        *x += b;
+    }
+    let (sig, cand) = g.split_at_mut(3 * h);
+    crate::fastmath::sigmoid_slice(sig);
+    crate::fastmath::tanh_slice(cand);
+    let (gi, rest) = g.split_at(h);
+    let (go, rest) = rest.split_at(h);
+    let (gf, gc) = rest.split_at(h);
+    (gi, go, gf, gc)
+}
+
 /// One forward time step for every row of the batch: bias, gate activations, cell and hidden state, in
 /// plain Rust on [`crate::fastmath`]'s exact-to-5e-7 functions: the portable kernel's cell step and the
 /// reference for [`crate::approx::cell_forward_approx`]. `gt` is `[B, 4H]` pre-activations (activated in
@@ -741,15 +761,7 @@ pub fn cell_forward_impl(
 ) {
     let g4 = 4 * h;
     for (j, g) in gt.chunks_exact_mut(g4).enumerate() {
-        for (x, bias) in g.iter_mut().zip(bias) {
-            *x += bias;
-        }
-        let (sig, cand) = g.split_at_mut(3 * h);
-        crate::fastmath::sigmoid_slice(sig);
-        crate::fastmath::tanh_slice(cand);
-        let (gi, rest) = g.split_at(h);
-        let (go, rest) = rest.split_at(h);
-        let (gf, gc) = rest.split_at(h);
+        let (gi, go, gf, gc) = activate_row_exact(g, bias, h);
         let c = &mut ct[j * h..(j + 1) * h];
         match c_prev {
             Some(cp) => {
