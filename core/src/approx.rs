@@ -47,12 +47,14 @@ pub fn cell_forward_approx(
 /// The cell step of inference, which needs neither the activated gates nor `tanh(c)` afterwards (the
 /// trainer's backward pass does): for every row of `gt` (`[B, 4H]` pre-activations, gate order i, o, f,
 /// c; left unspecified afterwards), the new cell state replaces the previous one in `c` (or starts from zero when
-/// `fresh`) and the hidden state goes to `ht`. On the fast paths both tanh are `2·σ(2x) − 1`, one `exp`
+/// `fresh`) and the hidden state goes to `ht`, row `j` at `ht[j·ldh..j·ldh + h]` (so that it can land
+/// in place in the next step's `[x, h]` rows, `ldh ≥ h`; the rest of each row is left alone). On the fast paths both tanh are `2·σ(2x) − 1`, one `exp`
 /// where [`cell_forward_approx`] takes an `exp` and a polynomial and chooses (an absolute error of
 /// about 10⁻⁶ near 0 instead of a relative one; the native engine is checked against tract at load),
 /// and every `exp` is a leaner one (a one-constant reduction and a degree-5 polynomial); the
 /// portable path computes what [`crate::kernels::cell_forward_impl`] does. Panics if the CPU cannot run
 /// `kernel`.
+#[allow(clippy::too_many_arguments)]
 pub fn cell_infer_approx(
     kernel: Kernel,
     gt: &mut [f32],
@@ -60,11 +62,12 @@ pub fn cell_infer_approx(
     c: &mut [f32],
     fresh: bool,
     ht: &mut [f32],
+    ldh: usize,
     h: usize,
 ) {
     let rows = gt.len() / (4 * h);
     assert!(gt.len() == rows * 4 * h && bias.len() >= 4 * h);
-    assert!(c.len() >= rows * h && ht.len() >= rows * h);
+    assert!(ldh >= h && c.len() >= rows * h && (rows == 0 || ht.len() >= (rows - 1) * ldh + h));
     assert!(
         kernel.supported(),
         "this CPU cannot run the {kernel} kernel"
@@ -72,11 +75,11 @@ pub fn cell_infer_approx(
     match kernel {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU supports AVX-512F (asserted above) and every slice is long enough.
-        Kernel::Avx512 => unsafe { x86::cell_infer512(gt, bias, c, fresh, ht, h) },
+        Kernel::Avx512 => unsafe { x86::cell_infer512(gt, bias, c, fresh, ht, ldh, h) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU supports AVX2 and FMA (asserted above) and every slice is long enough.
-        Kernel::Avx2Fma => unsafe { x86::cell_infer256(gt, bias, c, fresh, ht, h) },
-        _ => cell_infer_portable(gt, bias, c, fresh, ht, h),
+        Kernel::Avx2Fma => unsafe { x86::cell_infer256(gt, bias, c, fresh, ht, ldh, h) },
+        _ => cell_infer_portable(gt, bias, c, fresh, ht, ldh, h),
     }
 }
 
@@ -88,13 +91,14 @@ fn cell_infer_portable(
     c: &mut [f32],
     fresh: bool,
     ht: &mut [f32],
+    ldh: usize,
     h: usize,
 ) {
     let g4 = 4 * h;
     for (j, g) in gt.chunks_exact_mut(g4).enumerate() {
         let (gi, go, gf, gc) = crate::kernels::activate_row_exact(g, bias, h);
         let c = &mut c[j * h..(j + 1) * h];
-        let hh = &mut ht[j * h..(j + 1) * h];
+        let hh = &mut ht[j * ldh..j * ldh + h];
         // Two loops, as `cell_forward_impl`: each vectorises.
         if fresh {
             for k in 0..h {
@@ -498,6 +502,7 @@ mod x86 {
         ct: &mut [f32],
         fresh: bool,
         ht: &mut [f32],
+        ldh: usize,
         h: usize,
     ) {
         let g4 = 4 * h;
@@ -527,7 +532,9 @@ mod x86 {
                         gate(2).fmadd(V::load(m, c.add(at)), gate(0).mul(gc))
                     };
                     cn.store(m, c.add(at));
-                    gate(1).mul(tanh_by_sigmoid(cn)).store(m, hh.add(at));
+                    gate(1)
+                        .mul(tanh_by_sigmoid(cn))
+                        .store(m, hh.add(j * ldh + k));
                 }
             }
         }
@@ -661,7 +668,7 @@ mod x86 {
 
             /// # Safety
             #[doc = concat!("The CPU must support ", $feature, "; the slices must hold `rows × 4h` (`gt`),")]
-            /// `4h` (`bias`) and `rows × h` (`ct`, `ht`) values.
+            /// `4h` (`bias`) and `rows × h` (`ct`) values, and `ht` rows of `h` at a stride of `ldh`.
             #[target_feature(enable = $feature)]
             pub(super) unsafe fn $infer(
                 gt: &mut [f32],
@@ -669,10 +676,11 @@ mod x86 {
                 ct: &mut [f32],
                 fresh: bool,
                 ht: &mut [f32],
+                ldh: usize,
                 h: usize,
             ) {
                 // SAFETY: the instruction set is enabled here; the caller's sizes.
-                unsafe { cell_infer::<$v>(gt, bias, ct, fresh, ht, h) }
+                unsafe { cell_infer::<$v>(gt, bias, ct, fresh, ht, ldh, h) }
             }
         };
     }
@@ -771,7 +779,7 @@ mod tests {
     }
 
     #[test]
-    fn the_inference_cell_step_updates_the_cell_in_place_within_2e6_of_the_exact_step_on_every_kernel(
+    fn the_inference_cell_step_updates_the_cell_in_place_within_2e6_of_the_exact_step_and_writes_h_at_its_stride_on_every_kernel(
     ) {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
@@ -792,19 +800,34 @@ mod tests {
                     );
                     let c_prev = (!fresh).then_some(&prev[..]);
                     cell_forward_impl(&mut g, &bias, c_prev, &mut c, &mut tc, &mut hh, h);
-                    // The previous cells in place, and a sentinel past the rows on both outputs.
+                    // The previous cells in place, and a sentinel past the rows on both outputs; h
+                    // rows at a stride of h + 3, whose gaps hold the sentinel too.
+                    let ldh = h + 3;
                     let mut ci = prev.clone();
                     ci.push(9.0);
-                    let mut hi = vec![9.0; rows * h + 1];
+                    let mut strided = vec![9.0; rows * ldh + 1];
                     cell_infer_approx(
                         kernel,
                         &mut gates.clone(),
                         &bias,
                         &mut ci,
                         fresh,
-                        &mut hi,
+                        &mut strided,
+                        ldh,
                         h,
                     );
+                    let mut hi: Vec<f32> = (0..rows)
+                        .flat_map(|j| strided[j * ldh..j * ldh + h].to_vec())
+                        .collect();
+                    hi.push(strided[rows * ldh]);
+                    for j in 0..rows {
+                        assert!(
+                            strided[j * ldh + h..(j + 1) * ldh]
+                                .iter()
+                                .all(|&v| v == 9.0),
+                            "{kernel} h={h}: wrote outside row {j}'s h"
+                        );
+                    }
                     for (name, x, y) in [("c", &ci, &c), ("h", &hi, &hh)] {
                         for (k, (p, q)) in x.iter().zip(y.iter()).enumerate() {
                             assert!(

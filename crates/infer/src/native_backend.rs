@@ -87,22 +87,21 @@ impl Engine {
     }
 
     /// One time step of `block` for `rows` rows: `a` holds each row's `[x_t, h_{t−1}]` (`rows × (n + h)`,
-    /// the `n` features the model reads),
+    /// the `n` features the model reads), and the new hidden states replace the old ones in place;
     /// `cell` the previous cells (ignored when `fresh`: zeros), which the new ones replace; `gates` is
-    /// the product's buffer; writes the new hidden states `hid`.
-    #[allow(clippy::too_many_arguments)]
+    /// the product's buffer.
     fn step(
         &self,
         block: &Block,
         rows: usize,
-        a: &[f32],
+        a: &mut [f32],
         gates: &mut [f32],
         cell: &mut [f32],
         fresh: bool,
-        hid: &mut [f32],
     ) {
         let h = block.h;
-        let (k, g4) = (self.inputs.len() + h, 4 * h);
+        let n = self.inputs.len();
+        let (k, g4) = (n + h, 4 * h);
         kernels::gemm_packed_with(
             self.kernel,
             rows,
@@ -123,7 +122,8 @@ impl Engine {
             &block.bias,
             &mut cell[..rows * h],
             fresh,
-            &mut hid[..rows * h],
+            &mut a[n..rows * k],
+            k,
             h,
         );
     }
@@ -227,15 +227,14 @@ struct Scratch {
     xn: Vec<f32>,
     /// `[B]`: the logit, summed over the blocks.
     z: Vec<f32>,
-    /// `[B, 7 + h]`: this step's normalised sample, then the previous hidden state.
+    /// `[B, n + h]`: this step's normalised sample (the `n` features the model reads), then the
+    /// hidden state, which the step replaces in place.
     a: Vec<f32>,
 
     /// `[B, 4H]` gate pre-activations.
     gates: Vec<f32>,
     /// Cell state `[B, H]`, updated in place.
     cell: Vec<f32>,
-    /// Hidden state `[B, H]`.
-    hid: Vec<f32>,
 }
 
 impl Scratch {
@@ -247,7 +246,6 @@ impl Scratch {
             a: vec![0.0; b * (N_FEATURES + h)],
             gates: vec![0.0; b * 4 * h],
             cell: vec![0.0; b * h],
-            hid: vec![0.0; b * h],
         }
     }
 }
@@ -421,39 +419,29 @@ impl NativePolicy {
                 );
                 if t == 0 {
                     row[n..].fill(0.0);
-                } else {
-                    row[n..].copy_from_slice(&s.hid[j * h..(j + 1) * h]);
                 }
             }
-            self.engine.step(
-                block,
-                b,
-                &s.a,
-                &mut s.gates,
-                &mut s.cell,
-                t == 0,
-                &mut s.hid,
-            );
+            self.engine
+                .step(block, b, &mut s.a, &mut s.gates, &mut s.cell, t == 0);
         }
         for (j, z) in s.z[..b].iter_mut().enumerate() {
-            *z += block.readout(&s.hid[j * h..(j + 1) * h]);
+            *z += block.readout(&s.a[j * k + n..j * k + k]);
         }
     }
 }
 
 /// One block's recurrent state in a [`NativeStream`]: a row per lane.
 struct LaneState {
-    /// `[T, h]` hidden states.
-    hid: Vec<f32>,
+    /// `[T, n + h]`: each lane's row of the product, the sample (the `n` features the model reads)
+    /// and then the lane's hidden state, which each step replaces in place.
+    a: Vec<f32>,
     /// `[T, h]` cell states.
     cell: Vec<f32>,
 }
 
-/// The buffers of one streamed step, shared by every stream of the model (only the recurrent state
+/// The buffer of one streamed step, shared by every stream of the model (only the recurrent state
 /// is a session's own, so that many sessions' state stays small).
 struct LaneScratch {
-    /// `[T, 7 + h]`: the sample, then each lane's previous hidden state.
-    a: Vec<f32>,
     /// `[T, 4h]` gate pre-activations.
     gates: Vec<f32>,
 }
@@ -462,7 +450,6 @@ impl LaneScratch {
     fn new(engine: &Engine) -> Self {
         let (t, h) = (engine.window, engine.widest);
         LaneScratch {
-            a: vec![0.0; t * (N_FEATURES + h)],
             gates: vec![0.0; t * 4 * h],
         }
     }
@@ -473,7 +460,7 @@ impl LaneScratch {
 /// by each new sample as one `T`-row product. A window's lane starts from zero and reads the same
 /// samples in the same order as [`Policy::predict`] would, so the probabilities are the same bit for
 /// bit, at the arithmetic of recomputing the window and the cost per row of a `T`-window batch. The
-/// session keeps only the lanes' hidden and cell states; the step's buffers come from the model.
+/// session keeps only the lanes' rows (sample and hidden state) and cells; the gates' buffer is the model's.
 pub struct NativeStream {
     engine: Arc<Engine>,
     /// Samples pushed so far.
@@ -501,22 +488,12 @@ impl NativeStream {
             let h = block.h;
             let k = n + h;
             // The starting lane begins from zero hidden and cell states (as `predict` at t = 0).
-            st.hid[start * h..(start + 1) * h].fill(0.0);
+            st.a[start * k + n..(start + 1) * k].fill(0.0);
             st.cell[start * h..(start + 1) * h].fill(0.0);
-            for j in 0..t_len {
-                let row = &mut sc.a[j * k..(j + 1) * k];
+            for row in st.a.chunks_exact_mut(k) {
                 row[..n].copy_from_slice(&xu[..n]);
-                row[n..].copy_from_slice(&st.hid[j * h..(j + 1) * h]);
             }
-            p.step(
-                block,
-                t_len,
-                &sc.a,
-                &mut sc.gates,
-                &mut st.cell,
-                false,
-                &mut st.hid,
-            );
+            p.step(block, t_len, &mut st.a, &mut sc.gates, &mut st.cell, false);
         }
         if let Ok(mut v) = p.lanes.lock() {
             v.push(sc);
@@ -527,7 +504,8 @@ impl NativeStream {
         }
         let mut z = p.b_out;
         for (block, st) in p.blocks.iter().zip(&self.blocks) {
-            z += block.readout(&st.hid[done * block.h..(done + 1) * block.h]);
+            let k = n + block.h;
+            z += block.readout(&st.a[done * k + n..(done + 1) * k]);
         }
         Some(probability(z))
     }
@@ -550,7 +528,7 @@ impl NativePolicy {
                 .blocks
                 .iter()
                 .map(|block| LaneState {
-                    hid: vec![0.0; t_len * block.h],
+                    a: vec![0.0; t_len * (self.engine.inputs.len() + block.h)],
                     cell: vec![0.0; t_len * block.h],
                 })
                 .collect(),
