@@ -183,8 +183,13 @@ mod x86 {
         /// `self · 2ⁿ` for the `(n, t)` of [`Lanes::exp_split`].
         unsafe fn scale(self, n: Self, t: Self) -> Self;
         /// As [`Lanes::scale`] where `self · 2ⁿ` is a normal number; some value below 2⁻¹²⁶ where it
-        /// would be smaller (cheaper where the exponent can be added to the bits).
-        unsafe fn scale_normal(self, n: Self, t: Self) -> Self;
+        /// would be smaller (cheaper where the exponent can be added to the bits). [`Lanes::scale`]
+        /// itself unless an instruction set has the cheaper way.
+        #[inline(always)]
+        unsafe fn scale_normal(self, n: Self, t: Self) -> Self {
+            // SAFETY: the caller's contract, as for every method.
+            unsafe { self.scale(n, t) }
+        }
         /// The hardware's estimate of `1/self`.
         unsafe fn recip_estimate(self) -> Self;
         unsafe fn abs(self) -> Self;
@@ -264,10 +269,6 @@ mod x86 {
         }
         #[inline(always)]
         unsafe fn scale(self, n: Self, _t: Self) -> Self {
-            _mm512_scalef_ps(self, n)
-        }
-        #[inline(always)]
-        unsafe fn scale_normal(self, n: Self, _t: Self) -> Self {
             _mm512_scalef_ps(self, n)
         }
         #[inline(always)]
