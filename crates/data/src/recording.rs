@@ -1,7 +1,8 @@
 //! The session recording: one CSV of rows in exactly the column order of `PROTOCOL.md` plus a JSON sidecar.
 //! It is the one dataset format of iART: the server writes it, the simulator writes it, and the trainer, the
-//! evaluator and the harness read it. Floats are written in Rust's shortest round-trip form (so they read
-//! back bit for bit, NaN payloads aside) with non-finite values as `NaN`, `inf`, `-inf`. The reader tolerates
+//! evaluator and the harness read it. Floats are written in the shortest form that round-trips (so they read
+//! back bit for bit, NaN payloads aside), in the layout of Rust's `Display` (no exponent, `1` for 1.0), with
+//! non-finite values as `NaN`, `inf`, `-inf`. The reader tolerates
 //! a torn last line (a crash mid-write) and names the file, line and column of anything else it cannot parse.
 
 use std::fmt::Write as _;
@@ -132,35 +133,62 @@ pub struct Recording {
 }
 
 /// Formats a float so that it parses back to the same value; non-finite as `NaN`, `inf`, `-inf`.
+/// The text is Rust's `Display` of the value (the shortest digits that round-trip, never an exponent),
+/// produced by `ryu` where its form agrees: `ryu` writes `1.0` for Display's `1`, and an exponent
+/// outside 10⁻⁵..10¹⁶, where this falls back to Display.
 pub fn fmt_f64(out: &mut String, v: f64) {
-    if v.is_nan() {
-        out.push_str("NaN");
+    if v.is_finite() {
+        push_shortest(out, ryu::Buffer::new().format_finite(v), v);
     } else {
-        // Rust's Display is the shortest representation that round-trips, and prints `inf` / `-inf`.
-        let _ = write!(out, "{v}");
+        push_non_finite(out, v.is_nan(), v > 0.0);
     }
 }
 
 /// As [`fmt_f64`] for `f32` (shortest form of the `f32`, not of its widening).
 pub fn fmt_f32(out: &mut String, v: f32) {
-    if v.is_nan() {
-        out.push_str("NaN");
+    if v.is_finite() {
+        push_shortest(out, ryu::Buffer::new().format_finite(v), v);
     } else {
-        let _ = write!(out, "{v}");
+        push_non_finite(out, v.is_nan(), v > 0.0);
     }
+}
+
+/// Appends `ryu`'s form `s` of the finite `v` as Display would write it.
+fn push_shortest(out: &mut String, s: &str, v: impl std::fmt::Display) {
+    if s.contains('e') {
+        let _ = write!(out, "{v}");
+    } else {
+        out.push_str(s.strip_suffix(".0").unwrap_or(s));
+    }
+}
+
+fn push_non_finite(out: &mut String, nan: bool, positive: bool) {
+    out.push_str(match (nan, positive) {
+        (true, _) => "NaN",
+        (false, true) => "inf",
+        (false, false) => "-inf",
+    });
 }
 
 /// Appends one CSV line (with `\n`) for `row` to `out`.
 pub fn format_row(out: &mut String, row: &Row) {
-    let _ = write!(out, "{},", row.seq);
+    let mut int = itoa::Buffer::new();
+    out.push_str(int.format(row.seq));
+    out.push(',');
     fmt_f64(out, row.t);
     for f in row.features.iter().chain(row.pos.iter()) {
         out.push(',');
         fmt_f32(out, *f);
     }
-    let _ = write!(out, ",{},", row.label);
+    out.push(',');
+    out.push_str(int.format(row.label));
+    out.push(',');
     fmt_f32(out, row.p_assist);
-    let _ = writeln!(out, ",{},{}", row.assist, row.source);
+    out.push(',');
+    out.push_str(int.format(row.assist));
+    out.push(',');
+    out.push_str(int.format(row.source));
+    out.push('\n');
 }
 
 /// The header line, with `\n`.
@@ -546,6 +574,7 @@ pub fn patient_recordings(data_dir: &Path, patient: &str) -> Result<Vec<PathBuf>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
 
     #[test]
     fn a_state_answered_by_a_decision_is_one_row_and_gives_the_state_back() {
@@ -656,6 +685,122 @@ mod tests {
         assert_eq!(back.rows.len(), rows.len());
         for (a, b) in rows.iter().zip(&back.rows) {
             assert!(same(a, b), "{a:?} != {b:?}");
+        }
+    }
+
+    /// Whether `ours` is as good a text of `v` as Display's: it parses back to the same bits, it is as
+    /// short, and it is Display's text or (on an exact tie between two shortest forms, which `ryu`
+    /// breaks to even and Display upwards) differs from it only in the last digit.
+    fn as_good_as_display<T>(v: T, ours: &str) -> bool
+    where
+        T: std::fmt::Display + std::str::FromStr + PartialEq + Copy,
+    {
+        let display = format!("{v}");
+        let back = ours.parse::<T>().ok();
+        let (a, b) = (ours.as_bytes(), display.as_bytes());
+        back == Some(v)
+            && a.len() == b.len()
+            && a[..a.len() - 1] == b[..b.len() - 1]
+            && a[a.len() - 1].abs_diff(b[b.len() - 1]) <= 1
+    }
+
+    /// The first value whose [`fmt_f32`] text is not [`as_good_as_display`], and how many of the
+    /// others differ from Display's text at all (ties).
+    fn first_f32_difference(values: impl Iterator<Item = f32>) -> (Option<(f32, String)>, usize) {
+        let mut ours = String::new();
+        let mut ties = 0;
+        let bad = values.filter(|v| !v.is_nan()).find_map(|v| {
+            ours.clear();
+            fmt_f32(&mut ours, v);
+            if !as_good_as_display(v, &ours) {
+                return Some((v, ours.clone()));
+            }
+            ties += usize::from(ours != format!("{v}"));
+            None
+        });
+        (bad, ties)
+    }
+
+    /// Values around every place where the form changes: zero, integers, the exponent bounds of
+    /// `ryu`'s plain form, the smallest normal and subnormal, the largest finite, infinities.
+    fn f32_edges() -> Vec<f32> {
+        let mut v = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            1e-5,
+            1e-6,
+            1e-7,
+            9.999_999e-6,
+            1e15,
+            1e16,
+            1e17,
+            16_777_216.0,
+            123_456_790.0,
+            f32::MIN_POSITIVE,
+            f32::from_bits(1),
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ];
+        let near: Vec<f32> = v
+            .iter()
+            .filter(|x| x.is_finite() && **x != 0.0)
+            .flat_map(|x| {
+                [
+                    f32::from_bits(x.to_bits() - 1),
+                    f32::from_bits(x.to_bits() + 1),
+                ]
+            })
+            .collect();
+        v.extend(near);
+        v
+    }
+
+    #[test]
+    fn the_fast_float_form_round_trips_and_is_as_short_as_displays_on_edges_and_random_values() {
+        assert_eq!(first_f32_difference(f32_edges().into_iter()), (None, 0));
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let random_bits = (0..400_000).map(|_| f32::from_bits(rng.random::<u32>()));
+        let (bad, ties) = first_f32_difference(random_bits);
+        assert_eq!(bad, None);
+        assert!(ties < 2_000, "{ties} of 400,000 differ from Display's text");
+        // Values of the size a recording holds: mm, mm/s, s, probabilities.
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(12);
+        let typical = (0..400_000).map(|_| rng.random_range(-300.0f32..300.0));
+        let (bad, ties) = first_f32_difference(typical);
+        assert_eq!(bad, None);
+        assert!(ties < 1_000, "{ties} of 400,000 differ from Display's text");
+        // The tie that showed the difference: 46751.5625 is exact, so ...562 and ...563 are both shortest.
+        let exact = 46_751.0f32 + 0.5625;
+        let mut tie = String::new();
+        fmt_f32(&mut tie, exact);
+        assert!(as_good_as_display(exact, &tie), "{tie}");
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(13);
+        let mut ours = String::new();
+        for _ in 0..200_000 {
+            let v = f64::from_bits(rng.random::<u64>());
+            let t = rng.random_range(0.0f64..7200.0);
+            for x in [v, t] {
+                if x.is_nan() {
+                    continue;
+                }
+                ours.clear();
+                fmt_f64(&mut ours, x);
+                assert!(as_good_as_display(x, &ours), "f64 {x:e}: {ours}");
+            }
+        }
+        for (x, want) in [
+            (f32::NAN, "NaN"),
+            (f32::INFINITY, "inf"),
+            (f32::NEG_INFINITY, "-inf"),
+        ] {
+            ours.clear();
+            fmt_f32(&mut ours, x);
+            assert_eq!(ours, want);
         }
     }
 
