@@ -222,6 +222,13 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
             .provenance
             .insert("cv_estimate".into(), serde_json::to_value(e)?);
     }
+    let no_estimate = estimate.is_none().then(|| no_estimate_reason(cfg.members));
+    if let Some(why) = &no_estimate {
+        outcome
+            .meta
+            .provenance
+            .insert(NO_ESTIMATE_KEY.into(), json!(why));
+    }
     let prov = &mut outcome.meta.provenance;
     prov.insert(
         "command_line".into(),
@@ -253,13 +260,16 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
         // --quiet keeps the warnings: they are what a therapist must not miss.
         Some(e) if args.quiet => e.warnings.iter().for_each(|w| eprintln!("warning: {w}")),
         Some(e) => eprint!("{}", e.report()),
-        None if !args.quiet => eprintln!(
-            "iart train: no cross-validated estimate (a single model{}); `--members 5` gives one",
+        // One trial is the therapist's to fix (record another), so it is a warning even with --quiet;
+        // `--members 1` was asked for.
+        None if cfg.members > 1 || !args.quiet => eprintln!(
+            "{}no cross-validated estimate: {}",
             if cfg.members > 1 {
-                ", the demonstration has only one trial"
+                "warning: "
             } else {
-                ""
-            }
+                "iart train: "
+            },
+            no_estimate.as_deref().unwrap_or_default()
         ),
         None => {}
     }
@@ -349,6 +359,21 @@ fn episodes(targets: &[f32]) -> usize {
 }
 
 /// The cross-validated [`Estimate`] of a committee trained on `ds`.
+/// The provenance key that says why a model has no cross-validated estimate (`iart models show` prints it).
+pub const NO_ESTIMATE_KEY: &str = "cv_estimate_none";
+
+/// Why a model trained with `members` members has no cross-validated estimate, in a therapist's words.
+fn no_estimate_reason(members: usize) -> String {
+    if members > 1 {
+        "the demonstration is a single trial (the cursor never went back to the start), so no trial could \
+         be held out to test the model on one it had not seen. Demonstrate at least two trials to learn \
+         whether one demonstration is enough; five give every committee member its own"
+            .into()
+    } else {
+        "a single model (`--members 1`) holds no trials out; `--members 5` gives an estimate".into()
+    }
+}
+
 pub fn estimate(ds: &Dataset, cv: &CrossValidation, threshold: f32) -> Estimate {
     let labels: Vec<bool> = ds.targets.iter().map(|&y| y > 0.5).collect();
     let model: Vec<bool> = cv.oof.iter().map(|&p| p > threshold).collect();

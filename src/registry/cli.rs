@@ -165,9 +165,16 @@ pub fn run_models(args: ModelsArgs) -> anyhow::Result<()> {
                             println!("warning: {}", w.as_str().unwrap_or_default());
                         }
                     }
-                    None => {
-                        println!("cross-validated estimate: none (a single model or a retrain)")
-                    }
+                    None => match meta
+                        .provenance
+                        .get(crate::cli::train::NO_ESTIMATE_KEY)
+                        .and_then(|v| v.as_str())
+                    {
+                        Some(why) => println!("cross-validated estimate: none: {why}"),
+                        None => {
+                            println!("cross-validated estimate: none (a single model or a retrain)")
+                        }
+                    },
                 }
                 if let Some(parent) = &e.parent {
                     println!("parent {parent}");

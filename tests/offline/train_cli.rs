@@ -279,3 +279,90 @@ fn too_few_assisted_episodes_are_warned_about_in_plain_words() {
         "{warnings}"
     );
 }
+
+#[test]
+fn a_single_trial_demonstration_is_warned_about_even_when_quiet_and_says_why_there_is_no_estimate()
+{
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("one-trial.csv");
+    // Tracking throughout: the cursor never goes back to the start, so the demonstration is one trial.
+    recording::write_file(&a, &rows(400, 1)).unwrap();
+    let out = dir.path().join("model.onnx");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_iart"))
+        .arg("train")
+        .arg(&a)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--epochs",
+            "3",
+            "--window",
+            "5",
+            "--threads",
+            "1",
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{run:?}");
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        err.contains("warning: no cross-validated estimate") && err.contains("single trial"),
+        "{err}"
+    );
+    assert!(
+        !err.contains("`--members 5` gives"),
+        "a committee was asked for already: {err}"
+    );
+    let meta = iart_model::read_meta(&out).unwrap();
+    assert!(meta.provenance.get("cv_estimate").is_none());
+    let why = meta.provenance["cv_estimate_none"]
+        .as_str()
+        .unwrap_or_default();
+    assert!(why.contains("at least two trials"), "{why}");
+    // The registry shows the reason beside the model.
+    let models = dir.path().join("models");
+    let (weights, meta) = iart_model::read_weights(&out).unwrap();
+    let reg = iart::registry::Registry::open(&models, "p1").unwrap();
+    let e = reg
+        .add(&weights, &meta, "train", None, serde_json::json!({}))
+        .unwrap();
+    reg.promote(e.version).unwrap();
+    let show = std::process::Command::new(env!("CARGO_BIN_EXE_iart"))
+        .args(["models", "show", "--patient", "p1", "--models"])
+        .arg(&models)
+        .output()
+        .unwrap();
+    let shown = String::from_utf8_lossy(&show.stdout);
+    assert!(
+        shown.contains("cross-validated estimate: none: the demonstration is a single trial"),
+        "{shown}"
+    );
+
+    // `--members 1` asked for a single model: no warning with --quiet, and the reason is its own.
+    let single = dir.path().join("single.onnx");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_iart"))
+        .arg("train")
+        .arg(&a)
+        .arg("--out")
+        .arg(&single)
+        .args([
+            "--epochs",
+            "3",
+            "--window",
+            "5",
+            "--threads",
+            "1",
+            "--quiet",
+        ])
+        .args(["--members", "1"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{run:?}");
+    assert!(!String::from_utf8_lossy(&run.stderr).contains("warning"));
+    let meta = iart_model::read_meta(&single).unwrap();
+    let why = meta.provenance["cv_estimate_none"]
+        .as_str()
+        .unwrap_or_default();
+    assert!(why.contains("--members 1"), "{why}");
+}
