@@ -367,7 +367,8 @@ fn no_estimate_reason(members: usize) -> String {
     if members > 1 {
         "the demonstration is a single trial (the cursor never went back to the start), so no trial could \
          be held out to test the model on one it had not seen. Demonstrate at least two trials to learn \
-         whether one demonstration is enough; five give every committee member its own"
+         whether one demonstration is enough (with five or more, each committee member holds out trials \
+         of its own)"
             .into()
     } else {
         "a single model (`--members 1`) holds no trials out; `--members 5` gives an estimate".into()
