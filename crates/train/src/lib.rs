@@ -299,7 +299,9 @@ fn check_config(cfg: &TrainConfig, n: usize) -> Result<(), TrainError> {
     }
     if cfg.members > 1 && cfg.val_split > 0.0 {
         return bad(format!(
-            "a committee of {} members holds out whole trials itself; val-split {} applies to one model only",
+            "a committee of {} members early-stops each member on the whole trials it did not train on, \
+             so a validation split ({}) has nothing left to hold out: leave it out, or train one model \
+             (members = 1) to hold out the last windows instead",
             cfg.members, cfg.val_split
         ));
     }
@@ -904,6 +906,27 @@ mod tests {
                 "{cfg:?}"
             );
         }
+    }
+
+    #[test]
+    fn a_validation_split_on_a_committee_is_refused_with_the_two_ways_out() {
+        let ds = toy_dataset(100, 5, 1);
+        let cfg = TrainConfig {
+            members: 3,
+            val_split: 0.2,
+            ..small_cfg()
+        };
+        match train(&ds, &cfg) {
+            Err(TrainError::Config(m)) => assert!(
+                m.contains("committee of 3")
+                    && m.contains("leave it out")
+                    && m.contains("members = 1"),
+                "{m}"
+            ),
+            other => panic!("{other:?}"),
+        }
+        let one = TrainConfig { members: 1, ..cfg };
+        assert!(train(&ds, &one).is_ok());
     }
 
     #[test]
