@@ -220,7 +220,7 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
         outcome
             .meta
             .provenance
-            .insert("cv_estimate".into(), serde_json::to_value(e)?);
+            .insert(ESTIMATE_KEY.into(), serde_json::to_value(e)?);
     }
     let no_estimate = estimate.is_none().then(|| no_estimate_reason(cfg.members));
     if let Some(why) = &no_estimate {
@@ -358,7 +358,9 @@ fn episodes(targets: &[f32]) -> usize {
     n
 }
 
-/// The cross-validated [`Estimate`] of a committee trained on `ds`.
+/// The provenance key of a committee's cross-validated [`Estimate`] (`iart models show` prints it).
+pub const ESTIMATE_KEY: &str = "cv_estimate";
+
 /// The provenance key that says why a model has no cross-validated estimate (`iart models show` prints it).
 pub const NO_ESTIMATE_KEY: &str = "cv_estimate_none";
 
@@ -375,6 +377,7 @@ fn no_estimate_reason(members: usize) -> String {
     }
 }
 
+/// The cross-validated [`Estimate`] of a committee trained on `ds`.
 pub fn estimate(ds: &Dataset, cv: &CrossValidation, threshold: f32) -> Estimate {
     let labels: Vec<bool> = ds.targets.iter().map(|&y| y > 0.5).collect();
     let model: Vec<bool> = cv.oof.iter().map(|&p| p > threshold).collect();

@@ -152,7 +152,7 @@ pub fn run_models(args: ModelsArgs) -> anyhow::Result<()> {
                     println!("the LSTM reads {inputs}");
                 }
                 println!("mean {:?}\nstd  {:?}", meta.mean, meta.std);
-                match meta.provenance.get("cv_estimate") {
+                match meta.provenance.get(crate::cli::train::ESTIMATE_KEY) {
                     Some(cv) => {
                         let acc = |k: &str| cv[k]["accuracy"].as_f64().unwrap_or(f64::NAN);
                         println!(
