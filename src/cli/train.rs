@@ -222,12 +222,12 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
             .provenance
             .insert(ESTIMATE_KEY.into(), serde_json::to_value(e)?);
     }
-    let no_estimate = estimate.is_none().then(|| no_estimate_reason(cfg.members));
-    if let Some(why) = &no_estimate {
+    let no_estimate = estimate.is_none().then(|| NoEstimate::of(cfg.members));
+    if let Some(n) = &no_estimate {
         outcome
             .meta
             .provenance
-            .insert(NO_ESTIMATE_KEY.into(), json!(why));
+            .insert(NO_ESTIMATE_KEY.into(), json!(n.why));
     }
     let prov = &mut outcome.meta.provenance;
     prov.insert(
@@ -260,18 +260,18 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<()> {
         // --quiet keeps the warnings: they are what a therapist must not miss.
         Some(e) if args.quiet => e.warnings.iter().for_each(|w| eprintln!("warning: {w}")),
         Some(e) => eprint!("{}", e.report()),
-        // One trial is the therapist's to fix (record another), so it is a warning even with --quiet;
-        // `--members 1` was asked for.
-        None if cfg.members > 1 || !args.quiet => eprintln!(
-            "{}no cross-validated estimate: {}",
-            if cfg.members > 1 {
-                "warning: "
-            } else {
-                "iart train: "
-            },
-            no_estimate.as_deref().unwrap_or_default()
-        ),
-        None => {}
+        None => match &no_estimate {
+            Some(n) if n.warning || !args.quiet => eprintln!(
+                "{}no cross-validated estimate: {}",
+                if n.warning {
+                    "warning: "
+                } else {
+                    "iart train: "
+                },
+                n.why
+            ),
+            _ => {}
+        },
     }
     if !args.quiet {
         eprintln!(
@@ -364,16 +364,31 @@ pub const ESTIMATE_KEY: &str = "cv_estimate";
 /// The provenance key that says why a model has no cross-validated estimate (`iart models show` prints it).
 pub const NO_ESTIMATE_KEY: &str = "cv_estimate_none";
 
-/// Why a model trained with `members` members has no cross-validated estimate, in a therapist's words.
-fn no_estimate_reason(members: usize) -> String {
-    if members > 1 {
-        "the demonstration is a single trial (the cursor never went back to the start), so no trial could \
-         be held out to test the model on one it had not seen. Demonstrate at least two trials to learn \
-         whether one demonstration is enough (with five or more, each committee member holds out trials \
-         of its own)"
-            .into()
-    } else {
-        "a single model (`--members 1`) holds no trials out; `--members 5` gives an estimate".into()
+/// Why a model has no cross-validated estimate, in a therapist's words, and whether that is theirs to fix.
+struct NoEstimate {
+    /// A warning (even with `--quiet`): the demonstration is a single trial, so record another. Not
+    /// one when `--members 1` asked for a single model.
+    warning: bool,
+    why: &'static str,
+}
+
+impl NoEstimate {
+    /// For a model trained with `members` members that came out without an estimate.
+    fn of(members: usize) -> Self {
+        if members > 1 {
+            NoEstimate {
+                warning: true,
+                why: "the demonstration is a single trial (the cursor never went back to the start), so \
+                      no trial could be held out to test the model on one it had not seen. Demonstrate \
+                      at least two trials to learn whether one demonstration is enough (with five or \
+                      more, each committee member holds out trials of its own)",
+            }
+        } else {
+            NoEstimate {
+                warning: false,
+                why: "a single model (`--members 1`) holds no trials out; `--members 5` gives an estimate",
+            }
+        }
     }
 }
 

@@ -280,19 +280,13 @@ fn too_few_assisted_episodes_are_warned_about_in_plain_words() {
     );
 }
 
-#[test]
-fn a_single_trial_demonstration_is_warned_about_even_when_quiet_and_says_why_there_is_no_estimate()
-{
-    let dir = tempfile::tempdir().unwrap();
-    let a = dir.path().join("one-trial.csv");
-    // Tracking throughout: the cursor never goes back to the start, so the demonstration is one trial.
-    recording::write_file(&a, &rows(400, 1)).unwrap();
-    let out = dir.path().join("model.onnx");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_iart"))
+/// `iart train REC --out OUT` through the binary, small and quiet, with `extra` flags.
+fn train_quietly(rec: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_iart"))
         .arg("train")
-        .arg(&a)
+        .arg(rec)
         .arg("--out")
-        .arg(&out)
+        .arg(out)
         .args([
             "--epochs",
             "3",
@@ -302,8 +296,20 @@ fn a_single_trial_demonstration_is_warned_about_even_when_quiet_and_says_why_the
             "1",
             "--quiet",
         ])
+        .args(extra)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn a_single_trial_demonstration_is_warned_about_even_when_quiet_and_says_why_there_is_no_estimate()
+{
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("one-trial.csv");
+    // Tracking throughout: the cursor never goes back to the start, so the demonstration is one trial.
+    recording::write_file(&a, &rows(400, 1)).unwrap();
+    let out = dir.path().join("model.onnx");
+    let run = train_quietly(&a, &out, &[]);
     assert!(run.status.success(), "{run:?}");
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(
@@ -341,23 +347,7 @@ fn a_single_trial_demonstration_is_warned_about_even_when_quiet_and_says_why_the
 
     // `--members 1` asked for a single model: no warning with --quiet, and the reason is its own.
     let single = dir.path().join("single.onnx");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_iart"))
-        .arg("train")
-        .arg(&a)
-        .arg("--out")
-        .arg(&single)
-        .args([
-            "--epochs",
-            "3",
-            "--window",
-            "5",
-            "--threads",
-            "1",
-            "--quiet",
-        ])
-        .args(["--members", "1"])
-        .output()
-        .unwrap();
+    let run = train_quietly(&a, &single, &["--members", "1"]);
     assert!(run.status.success(), "{run:?}");
     assert!(!String::from_utf8_lossy(&run.stderr).contains("warning"));
     let meta = iart_model::read_meta(&single).unwrap();

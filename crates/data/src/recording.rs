@@ -137,37 +137,37 @@ pub struct Recording {
 /// produced by `ryu` where its form agrees: `ryu` writes `1.0` for Display's `1`, and an exponent
 /// outside 10⁻⁵..10¹⁶, where this falls back to Display.
 pub fn fmt_f64(out: &mut String, v: f64) {
-    if v.is_finite() {
-        push_shortest(out, ryu::Buffer::new().format_finite(v), v);
-    } else {
-        push_non_finite(out, v.is_nan(), v > 0.0);
-    }
+    push_float(out, v, v.is_finite(), v.is_nan(), v > 0.0);
 }
 
 /// As [`fmt_f64`] for `f32` (shortest form of the `f32`, not of its widening).
 pub fn fmt_f32(out: &mut String, v: f32) {
-    if v.is_finite() {
-        push_shortest(out, ryu::Buffer::new().format_finite(v), v);
-    } else {
-        push_non_finite(out, v.is_nan(), v > 0.0);
-    }
+    push_float(out, v, v.is_finite(), v.is_nan(), v > 0.0);
 }
 
-/// Appends `ryu`'s form `s` of the finite `v` as Display would write it.
-fn push_shortest(out: &mut String, s: &str, v: impl std::fmt::Display) {
+/// The body of [`fmt_f64`] and [`fmt_f32`]: `v` (whose class the caller tells) as Display would write it.
+fn push_float<F: ryu::Float + std::fmt::Display>(
+    out: &mut String,
+    v: F,
+    finite: bool,
+    nan: bool,
+    positive: bool,
+) {
+    if !finite {
+        out.push_str(match (nan, positive) {
+            (true, _) => "NaN",
+            (false, true) => "inf",
+            (false, false) => "-inf",
+        });
+        return;
+    }
+    let mut buf = ryu::Buffer::new();
+    let s = buf.format_finite(v);
     if s.contains('e') {
         let _ = write!(out, "{v}");
     } else {
         out.push_str(s.strip_suffix(".0").unwrap_or(s));
     }
-}
-
-fn push_non_finite(out: &mut String, nan: bool, positive: bool) {
-    out.push_str(match (nan, positive) {
-        (true, _) => "NaN",
-        (false, true) => "inf",
-        (false, false) => "-inf",
-    });
 }
 
 /// Appends one CSV line (with `\n`) for `row` to `out`.
