@@ -5,7 +5,8 @@
 //! the model is trained on that one recording with the configured settings (the `iart train` default
 //! unless told otherwise), written as ONNX and run through tract on a recording of the same pair on the
 //! test curve, beside every baseline fitted on the same demonstration (never assist, the best threshold,
-//! logistic on one sample, logistic on the window of `e`, `v`, `is_track`). It writes `summary.json`
+//! logistic on one sample, logistic on the window of `e`, `v`, `is_track`) and a reference ceiling, the
+//! therapist's own rule refitted on the demonstration ([`super::own_rule`]). It writes `summary.json`
 //! (every case and every family's summary), `report.md`, `accuracy.png` and each case's recordings and
 //! model, and prints the table.
 //!
@@ -92,6 +93,14 @@ pub struct Case {
     pub logistic: Metrics,
     /// Logistic on the window of e, v, is_track.
     pub window_logistic: Metrics,
+    /// A reference ceiling: the therapist's own rule, its parameters fitted on the demonstration
+    /// ([`super::own_rule`]).
+    pub own_rule: Metrics,
+    /// The own rule restarted on each of the model's windows, with no state from before it: where it
+    /// falls below [`Case::own_rule`], the therapist's decision rests on more than the window shows.
+    pub own_rule_windowed: Metrics,
+    /// The fitted parameters of the own rule.
+    pub own_rule_params: Vec<(String, f64)>,
 }
 
 /// Means over one therapist family's cases (%).
@@ -119,6 +128,10 @@ pub struct FamilySummary {
     pub logistic: Spread,
     /// Logistic (window) accuracy.
     pub window_logistic: Spread,
+    /// The own rule's accuracy (a reference ceiling).
+    pub own_rule: Spread,
+    /// The own rule's accuracy with the model's window of history.
+    pub own_rule_windowed: Spread,
     /// Model mean accuracy minus the window logistic's (points).
     pub margin_over_window: f64,
     /// The model's mean is at least never-assist's.
@@ -271,6 +284,20 @@ fn run_case(
         Some(&fitted),
     )?;
     let b = ev.baselines.context("baselines missing")?;
+    // The reference ceiling, scored on the rows the model's windows end at.
+    let (own_rule, _) = super::own_rule::fit(family, &demo.rows, window - 1, seed);
+    let labels: Vec<bool> = test.rows[window - 1..]
+        .iter()
+        .map(iart_data::dataset::target_of)
+        .collect();
+    let own_metrics = Metrics::of(
+        &labels,
+        &super::own_rule::replay(&own_rule, &test.rows)[window - 1..],
+    );
+    let own_windowed = Metrics::of(
+        &labels,
+        &super::own_rule::replay_windowed(&own_rule, &test.rows, window)[window - 1..],
+    );
     let paper = if cfg.compare_paper {
         let pcfg = TrainConfig {
             seed,
@@ -309,9 +336,12 @@ fn run_case(
         threshold: b.threshold.metrics,
         logistic: b.logistic.metrics,
         window_logistic: b.window_logistic.metrics,
+        own_rule: own_metrics,
+        own_rule_windowed: own_windowed,
+        own_rule_params: own_rule.params,
     };
     log(&format!(
-        "seed {seed} {:<13} {:<9} {} → {}: model {}% (TPR {}, TNR {}), window logistic {}%, never {}%, label {}%, {:.1} s",
+        "seed {seed} {:<13} {:<9} {} → {}: model {}% (TPR {}, TNR {}), window logistic {}%, own rule {}% ({}% with the window), never {}%, label {}%, {:.1} s",
         family.name(),
         patient.name(),
         train_cf.name(),
@@ -320,6 +350,8 @@ fn run_case(
         fmt_pct(case.model.tpr),
         fmt_pct(case.model.tnr),
         fmt_pct(case.window_logistic.accuracy),
+        fmt_pct(case.own_rule.accuracy),
+        fmt_pct(case.own_rule_windowed.accuracy),
         fmt_pct(case.never.accuracy),
         fmt_pct(case.assist_pct_test),
         train_seconds
@@ -349,6 +381,8 @@ fn summarise(family: TherapistFamily, cases: &[&Case]) -> FamilySummary {
         threshold: acc(&|c| c.threshold.accuracy),
         logistic: acc(&|c| c.logistic.accuracy),
         window_logistic,
+        own_rule: acc(&|c| c.own_rule.accuracy),
+        own_rule_windowed: acc(&|c| c.own_rule_windowed.accuracy),
         margin_over_window: model.mean - window_logistic.mean,
         not_below_never: model.mean >= never.mean,
     }
@@ -446,7 +480,7 @@ fn write_png(path: &Path, r: &GeneraliseReport) -> anyhow::Result<()> {
 /// The table `iart experiment generalise` prints.
 pub fn table(r: &GeneraliseReport) -> String {
     let mut s = format!(
-        "{:<14} {:>5} {:>9} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
+        "{:<14} {:>5} {:>9} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
         "therapist",
         "cases",
         "model",
@@ -457,11 +491,13 @@ pub fn table(r: &GeneraliseReport) -> String {
         "window",
         "logistic",
         "threshold",
-        "never"
+        "never",
+        "own rule",
+        "rule@win"
     );
     for f in &r.families {
         s.push_str(&format!(
-            "{:<14} {:>5} {:>9} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
+            "{:<14} {:>5} {:>9} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
             f.family,
             f.cases,
             fmt_pct(f.model.mean),
@@ -473,6 +509,8 @@ pub fn table(r: &GeneraliseReport) -> String {
             fmt_pct(f.logistic.mean),
             fmt_pct(f.threshold.mean),
             fmt_pct(f.never.mean),
+            fmt_pct(f.own_rule.mean),
+            fmt_pct(f.own_rule_windowed.mean),
         ));
     }
     let t = &r.targets;
@@ -495,13 +533,15 @@ fn markdown(r: &GeneraliseReport) -> String {
     s.push_str(
         "Each case: one therapist and one patient drawn from their families demonstrate on a curve of one \
          family; the model is trained on that demonstration alone and tested on a curve of another family. \
-         Baselines are fitted on the same demonstration.\n\n```text\n",
+         Baselines are fitted on the same demonstration. `own rule` is a reference ceiling: a learner told the \
+         therapist's family, so the exact rule it follows, fitting only its parameters on the demonstration; `rule@win` is the same rule restarted on each of the \
+         model's windows (no state from before it).\n\n```text\n",
     );
     s.push_str(&table(r));
-    s.push_str("```\n\n![accuracy](accuracy.png)\n\n| seed | therapist | patient | train curve | test curve | label % | model | TPR | TNR | window | never |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("```\n\n![accuracy](accuracy.png)\n\n| seed | therapist | patient | train curve | test curve | label % | model | TPR | TNR | window | never | own rule | rule@win |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for c in &r.cases {
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             c.seed,
             c.therapist,
             c.patient,
@@ -512,7 +552,9 @@ fn markdown(r: &GeneraliseReport) -> String {
             fmt_pct(c.model.tpr),
             fmt_pct(c.model.tnr),
             fmt_pct(c.window_logistic.accuracy),
-            fmt_pct(c.never.accuracy)
+            fmt_pct(c.never.accuracy),
+            fmt_pct(c.own_rule.accuracy),
+            fmt_pct(c.own_rule_windowed.accuracy)
         ));
     }
     s

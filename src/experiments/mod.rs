@@ -8,12 +8,14 @@
 //! - [`boxplot`]: the box-plot PNG.
 //! - [`imitation`], [`dagger`], [`special`], [`realtime`]: the experiments, each run from its plain
 //!   `…Options` (the flags of `iart experiment` are in [`crate::cli::experiment`]).
-//! - [`generalise`]: one demonstration carried to a new curve in a domain-randomised world.
+//! - [`generalise`]: one demonstration carried to a new curve in a domain-randomised world, beside
+//!   [`own_rule`], its ceiling: each therapist's own rule with its parameters fitted on the demonstration.
 
 pub mod boxplot;
 pub mod dagger;
 pub mod generalise;
 pub mod imitation;
+pub mod own_rule;
 pub mod realtime;
 pub mod special;
 

@@ -1,6 +1,7 @@
 //! `iart experiment generalise` end to end at small scale (one seed, two therapist families, 60 s
-//! recordings): every case is tested on a curve of another family, every baseline is scored beside
-//! the model, and the summary, report and plot are written; an unknown family is refused by name.
+//! recordings): every case is tested on a curve of another family, every baseline and the therapist's
+//! own rule refitted (the reference ceiling) are scored beside the model, and the summary, report and
+//! plot are written; an unknown family is refused by name.
 
 use crate::eval_util;
 
@@ -42,7 +43,15 @@ fn a_small_generalisation_run_scores_the_model_and_every_baseline_on_another_cur
                 .to_string()
         };
         assert_ne!(family("train_curve"), family("test_curve"), "{c}");
-        for p in ["model", "never", "threshold", "logistic", "window_logistic"] {
+        for p in [
+            "model",
+            "never",
+            "threshold",
+            "logistic",
+            "window_logistic",
+            "own_rule",
+            "own_rule_windowed",
+        ] {
             for k in ["accuracy", "tpr", "tnr", "balanced_accuracy"] {
                 assert!(c[p].get(k).is_some(), "{p}.{k} in {c}");
             }
@@ -50,6 +59,15 @@ fn a_small_generalisation_run_scores_the_model_and_every_baseline_on_another_cur
         assert_eq!(c["never"]["tpr"].as_f64(), Some(0.0));
         assert!(c["assist_pct_test"].as_f64().unwrap() > 0.0, "{c}");
         assert!(!c["therapist_params"].as_array().unwrap().is_empty());
+        // The own rule is refitted over the same parameters the therapist was drawn with.
+        let names = |k: &str| -> Vec<String> {
+            c[k].as_array()
+                .unwrap()
+                .iter()
+                .map(|p| p[0].as_str().unwrap().to_string())
+                .collect()
+        };
+        assert_eq!(names("own_rule_params"), names("therapist_params"), "{c}");
     }
     let fams: Vec<&str> = v["families"]
         .as_array()
