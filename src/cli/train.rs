@@ -127,6 +127,7 @@ impl TrainArgs {
             inputs: self.inputs.unwrap_or(d.inputs),
             members: self.members.unwrap_or(d.members),
             window: self.window.unwrap_or(d.window),
+            step_loss_from: d.step_loss_from,
         }
     }
 }

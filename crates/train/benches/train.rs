@@ -33,6 +33,7 @@ fn bench(c: &mut Criterion) {
         train: &train,
         val: &[],
         rotate_seed: None,
+        steps: None,
     };
     let dims = Dims {
         hidden: HIDDEN,
@@ -100,7 +101,7 @@ fn bench_kernels(c: &mut Criterion) {
                         let inv = 1.0 / w.iter().sum::<f32>();
                         ws.load(&x, idx);
                         forward(params, &mut ws, BATCH);
-                        let loss = backward(params, &mut ws, BATCH, y, w, inv, &mut grad);
+                        let loss = backward(params, &mut ws, BATCH, y, w, inv, None, &mut grad);
                         adam.step(params, &grad);
                         loss
                     },

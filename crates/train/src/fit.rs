@@ -78,6 +78,9 @@ pub struct FitData<'a> {
     /// Rotation augmentation of the training batches, seeded by this ([`super::augment`]); `None` = off.
     /// Validation windows are never rotated.
     pub rotate_seed: Option<u64>,
+    /// The step loss ([`lstm::backward`]): the first fitted step and every window's `[T]` step targets
+    /// (`n × T`, NaN where there is none); `None` = the last step only.
+    pub steps: Option<(usize, &'a [f32])>,
 }
 
 /// Makes `matrixmultiply` single-threaded for this process unless the user set `MATMUL_NUM_THREADS`.
@@ -99,6 +102,8 @@ struct Part {
     grad: Vec<f32>,
     targets: Vec<f32>,
     weights: Vec<f32>,
+    /// The batch's step targets `[B, T]`, when the step loss is on.
+    step_y: Vec<f32>,
     loss: f64,
     active: bool,
     panicked: bool,
@@ -111,6 +116,7 @@ impl Part {
             grad: vec![0.0; dims.n_params()],
             targets: Vec::with_capacity(cap),
             weights: Vec::with_capacity(cap),
+            step_y: Vec::with_capacity(cap * dims.steps),
             loss: 0.0,
             active: false,
             panicked: false,
@@ -138,6 +144,17 @@ impl Part {
         self.weights.clear();
         self.targets.extend(idx.iter().map(|&i| data.targets[i]));
         self.weights.extend(idx.iter().map(|&i| data.weights[i]));
+        let steps = data.steps.map(|(from, all)| {
+            let t = self.ws.dims().steps;
+            self.step_y.clear();
+            for &i in idx {
+                self.step_y.extend_from_slice(&all[i * t..(i + 1) * t]);
+            }
+            lstm::StepTargets {
+                from,
+                y: &self.step_y,
+            }
+        });
         self.loss = lstm::backward(
             params,
             &mut self.ws,
@@ -145,6 +162,7 @@ impl Part {
             &self.targets,
             &self.weights,
             job.inv_wsum,
+            steps,
             &mut self.grad,
         );
     }

@@ -69,6 +69,11 @@ pub struct TrainConfig {
     /// loaders cut recordings into for this configuration (`iart train`, `iart retrain`, the
     /// experiments). [`train`] itself learns on the windows of the dataset it is given.
     pub window: usize,
+    /// Also fit the read-out at every step of a window from this one (0-based) on, against the target
+    /// of the row there, with the same loss as at the last step; steps whose row lies in another trial
+    /// than the window's last, or before the recording's first window, have no target. `None`: the last
+    /// step only (the paper). Fresh training only: a warm start fine-tunes on the last step.
+    pub step_loss_from: Option<usize>,
 }
 
 impl Default for TrainConfig {
@@ -90,6 +95,7 @@ impl Default for TrainConfig {
             inputs: Inputs::ALL,
             members: 1,
             window: 30,
+            step_loss_from: None,
         }
     }
 }
@@ -130,9 +136,33 @@ impl TrainConfig {
             inputs: Inputs::MAGNITUDES,
             members: 5,
             window: 60,
+            step_loss_from: Some(30),
             ..TrainConfig::default()
         }
     }
+}
+
+/// The step targets of [`TrainConfig::step_loss_from`] (`n × window`): at step `t` of window `k`, the
+/// target of window `k − (window − 1 − t)` (whose last row is that step's row) when it is of the same
+/// recording and trial as `k`; NaN otherwise.
+fn step_targets(ds: &Dataset) -> Vec<f32> {
+    let t_len = ds.window;
+    let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
+    let trials = committee::trial_ids(&ds.windows, t_len, &per_recording);
+    let mut st = vec![f32::NAN; ds.len() * t_len];
+    let mut start = 0usize;
+    for &n in &per_recording {
+        for k in start..start + n {
+            for t in 0..t_len {
+                let back = t_len - 1 - t;
+                if k >= start + back && trials[k - back] == trials[k] {
+                    st[k * t_len + t] = ds.targets[k - back];
+                }
+            }
+        }
+        start += n;
+    }
+    st
 }
 
 /// Out-of-fold outputs of a committee: each window scored by the member that did not see its trial.
@@ -389,6 +419,8 @@ pub fn train_with_progress(
         patience: cfg.patience,
     };
     let rotate_seed = |seed: u64| cfg.augment_rotation.then_some(seed);
+    let from = cfg.step_loss_from.unwrap_or(usize::MAX);
+    let step_targets = (!warm && from + 1 < ds.window).then(|| step_targets(ds));
     let committee = !warm && cfg.members > 1;
     let (mut weights, report, cv, member_epochs) = if committee {
         let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
@@ -419,6 +451,7 @@ pub fn train_with_progress(
                 train: &train_idx,
                 val: &val_idx,
                 rotate_seed: rotate_seed(seed),
+                steps: step_targets.as_deref().map(|st| (from, st)),
             };
             let r = fit::fit(&mut p, &fd, &member_settings, &mut mrng, progress);
             let oof = forward_windows(&p, dims, &x, &val_idx);
@@ -482,6 +515,7 @@ pub fn train_with_progress(
             train: &train_idx,
             val: &val_idx,
             rotate_seed: rotate_seed(cfg.seed),
+            steps: step_targets.as_deref().map(|st| (from, st)),
         };
         let report = fit::fit(&mut params, &fd, &settings, &mut rng, progress);
         let epochs = vec![report.best_epoch.unwrap_or(report.epochs_run)];
@@ -573,6 +607,67 @@ mod tests {
     use std::path::PathBuf;
 
     /// A learnable toy task: assist is on when the error magnitude `e` was large over the window's end.
+    #[test]
+    fn step_targets_are_each_steps_own_row_and_none_across_a_trial_or_recording_boundary() {
+        // Rows k: label on when k % 3 == 0; the cursor returns over `ret`.
+        let rows = |n: usize, ret: std::ops::Range<usize>| -> Vec<Row> {
+            (0..n)
+                .map(|k| Row {
+                    seq: k as u32,
+                    t: k as f64 / 30.0,
+                    features: [
+                        0.0,
+                        0.0,
+                        0.0,
+                        k as f32,
+                        50.0,
+                        10.0,
+                        if ret.contains(&k) { 0.0 } else { 1.0 },
+                    ],
+                    pos: [0.0; 3],
+                    label: if k % 3 == 0 { 2 } else { 1 },
+                    p_assist: f32::NAN,
+                    assist: 0,
+                    source: 2,
+                })
+                .collect()
+        };
+        let rec = |name: &str, rows: Vec<Row>| Recording {
+            path: PathBuf::from(name),
+            rows,
+            torn_tail: false,
+        };
+        let w = 4;
+        let mut ds = Dataset::new(w);
+        ds.push_recording(&rec("a.csv", rows(12, 6..8)), 1.0)
+            .unwrap();
+        ds.push_recording(&rec("b.csv", rows(6, 0..0)), 1.0)
+            .unwrap();
+        let st = step_targets(&ds);
+        assert_eq!(st.len(), ds.len() * w);
+        // Recording a: windows 0..9 end at rows 3..=11; its second trial starts at row 8, the first
+        // tracking row after the return. Recording b: windows 9..12 end at its rows 3..=5.
+        let trial = |rec_b: bool, r: usize| if rec_b { 2 } else { usize::from(r >= 8) };
+        for k in 0..ds.len() {
+            let (rec_b, last) = if k < 9 {
+                (false, k + 3)
+            } else {
+                (true, k - 9 + 3)
+            };
+            for t in 0..w {
+                let r = last + t + 1 - w;
+                let want = (r >= w - 1 && trial(rec_b, r) == trial(rec_b, last))
+                    .then(|| f32::from(u8::from(r % 3 == 0)));
+                let got = st[k * w + t];
+                assert_eq!(
+                    (!got.is_nan()).then_some(got),
+                    want,
+                    "window {k}, step {t} (row {r})"
+                );
+            }
+        }
+    }
+
     pub(crate) fn toy_dataset(n_rows: usize, window: usize, seed: u64) -> Dataset {
         use rand::Rng;
         let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);

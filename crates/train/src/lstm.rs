@@ -377,9 +377,21 @@ pub fn forward<'w>(params: &[f32], ws: &'w mut Workspace, batch: usize) -> &'w [
     &ws.prob[..b]
 }
 
+/// Targets for the read-out at the steps before a window's last ([`backward`]'s step loss).
+#[derive(Debug, Clone, Copy)]
+pub struct StepTargets<'a> {
+    /// The first step (0-based) whose output is fitted; the steps `from..T−1` are.
+    pub from: usize,
+    /// `[B, T]`: the target of each window's row at each step; NaN where there is none.
+    pub y: &'a [f32],
+}
+
 /// Backward pass after [`forward`] on the same workspace and batch: writes the gradient of this part's
 /// contribution `Σ_j w_j (p_j − y_j)² · inv_wsum` into `grad` (overwriting it; layout of [`Dims`]) and returns
-/// that contribution. `inv_wsum` is `1 / Σ w` over the *whole* batch (see the module doc).
+/// that contribution. `inv_wsum` is `1 / Σ w` over the *whole* batch (see the module doc). With `steps`,
+/// the read-out is also fitted at every step `t` in `steps.from..T−1` that has a target:
+/// `+ Σ_{j,t} w_j (σ(h_{j,t}·w_out + b_out) − y_{j,t})² · inv_wsum`, the same loss as at the last step.
+#[allow(clippy::too_many_arguments)]
 pub fn backward(
     params: &[f32],
     ws: &mut Workspace,
@@ -387,6 +399,7 @@ pub fn backward(
     targets: &[f32],
     weights: &[f32],
     inv_wsum: f32,
+    steps: Option<StepTargets<'_>>,
     grad: &mut [f32],
 ) -> f64 {
     let d = ws.dims;
@@ -398,6 +411,9 @@ pub fn backward(
         "batch / targets / weights"
     );
     assert_eq!(grad.len(), d.n_params(), "gradient vector length");
+    if let Some(st) = steps {
+        assert_eq!(st.y.len(), b * t_len, "step targets are [B, T]");
+    }
     let p = Grads::of(d, params);
     let (off_w, off_r, off_b, off_wo, off_bo) = (
         d.off_w(),
@@ -438,6 +454,31 @@ pub fn backward(
         kernels::pack_panels(p.r, g4, h, h, 1, &mut ws.r_bwd);
     }
     for t in (0..t_len).rev() {
+        if let Some(st) = steps.filter(|st| t >= st.from && t + 1 < t_len) {
+            // The read-out at step t adds to dL/dh_t, which holds the recurrent part by now.
+            let ht = &ws.hid[t * b * h..(t + 1) * b * h];
+            let mut gb_out = 0.0f32;
+            for j in 0..b {
+                let y = st.y[j * t_len + t];
+                if y.is_nan() {
+                    continue;
+                }
+                let hj = &ht[j * h..(j + 1) * h];
+                let z: f32 = hj.iter().zip(p.w_out).map(|(a, w)| a * w).sum::<f32>() + p.b_out;
+                let pj = fastmath::sigmoid(z);
+                let err = pj - y;
+                loss += (weights[j] * err * err * inv_wsum) as f64;
+                let dz = 2.0 * weights[j] * err * inv_wsum * pj * (1.0 - pj);
+                gb_out += dz;
+                for (g, hk) in grad[off_wo..off_bo].iter_mut().zip(hj) {
+                    *g += dz * hk;
+                }
+                for (dh, w) in ws.dh[j * h..(j + 1) * h].iter_mut().zip(p.w_out) {
+                    *dh += dz * w;
+                }
+            }
+            grad[off_bo] += gb_out;
+        }
         let gt = &ws.gates[t * b * g4..(t + 1) * b * g4];
         let tct = &ws.tcell[t * b * h..(t + 1) * b * h];
         let c_prev = (t > 0).then(|| &ws.cell[(t - 1) * b * h..t * b * h]);
@@ -452,7 +493,7 @@ pub fn backward(
             h,
         );
         if t > 0 {
-            // dH_{t−1} = dG_t·R (the only path into h_{t−1} besides the head, which only sees h_T).
+            // dH_{t−1} = dG_t·R (the step loss, if any, adds the read-out's part at t − 1).
             let dgt = &ws.dgates[t * b * g4..(t + 1) * b * g4];
             if let Some(kern) = ws.kernel {
                 kernels::gemm_packed_with(
@@ -749,6 +790,18 @@ mod tests {
 
     /// Plain f64 forward + weighted-MSE loss, written independently of the kernels (scalar loops, libm).
     fn loss_f64(d: Dims, p: &[f64], windows: &[f32], y: &[f32], w: &[f32]) -> f64 {
+        loss_steps_f64(d, p, windows, y, w, None)
+    }
+
+    /// [`loss_f64`] plus the step loss of `steps` (`from`, `[n, T]` targets, NaN = none).
+    fn loss_steps_f64(
+        d: Dims,
+        p: &[f64],
+        windows: &[f32],
+        y: &[f32],
+        w: &[f32],
+        steps: Option<(usize, &[f32])>,
+    ) -> f64 {
         let (h, i_len, t_len) = (d.hidden, d.input, d.steps);
         let at = |base: usize, idx: usize| p[base + idx];
         let sig = |x: f64| 1.0 / (1.0 + (-x).exp());
@@ -779,6 +832,14 @@ mod tests {
                     );
                     cs[k] = f * cs[k] + i * c;
                     hs[k] = o * cs[k].tanh();
+                }
+                if let Some((from, sy)) = steps {
+                    let ys = sy[s * t_len + t] as f64;
+                    if t >= from && t + 1 < t_len && !ys.is_nan() {
+                        let z: f64 = (0..h).map(|k| hs[k] * at(d.off_w_out(), k)).sum::<f64>()
+                            + p[d.off_b_out()];
+                        num += w[s] as f64 * (sig(z) - ys).powi(2);
+                    }
                 }
             }
             let z: f64 =
@@ -837,19 +898,32 @@ mod tests {
         analytic_on(c, ws)
     }
 
-    fn analytic_on(c: &Case, mut ws: Workspace) -> (Vec<f32>, f64, Vec<f32>) {
+    fn analytic_on(c: &Case, ws: Workspace) -> (Vec<f32>, f64, Vec<f32>) {
+        analytic_steps(c, ws, None)
+    }
+
+    fn analytic_steps(
+        c: &Case,
+        mut ws: Workspace,
+        steps: Option<StepTargets<'_>>,
+    ) -> (Vec<f32>, f64, Vec<f32>) {
         let n = c.y.len();
         let idx: Vec<usize> = (0..n).collect();
         ws.load(&c.windows, &idx);
         let probs = forward(&c.params, &mut ws, n).to_vec();
         let mut grad = vec![0.0; c.d.n_params()];
         let inv = 1.0 / c.w.iter().sum::<f32>();
-        let loss = backward(&c.params, &mut ws, n, &c.y, &c.w, inv, &mut grad);
+        let loss = backward(&c.params, &mut ws, n, &c.y, &c.w, inv, steps, &mut grad);
         (grad, loss, probs)
     }
 
     /// Central differences on the f64 reference, compared element by element; Err names the worst entry.
     fn check(c: &Case, grad: &[f32]) -> Result<f64, String> {
+        check_steps(c, grad, None)
+    }
+
+    /// [`check`] for the loss with the step loss of `steps`.
+    fn check_steps(c: &Case, grad: &[f32], steps: Option<(usize, &[f32])>) -> Result<f64, String> {
         let p64: Vec<f64> = c.params.iter().map(|&x| x as f64).collect();
         let eps = 1e-5;
         let names = [
@@ -867,8 +941,8 @@ mod tests {
                 plus[k] += eps;
                 let mut minus = p64.clone();
                 minus[k] -= eps;
-                let fd = (loss_f64(c.d, &plus, &c.windows, &c.y, &c.w)
-                    - loss_f64(c.d, &minus, &c.windows, &c.y, &c.w))
+                let fd = (loss_steps_f64(c.d, &plus, &c.windows, &c.y, &c.w, steps)
+                    - loss_steps_f64(c.d, &minus, &c.windows, &c.y, &c.w, steps))
                     / (2.0 * eps);
                 let err = (grad[k] as f64 - fd).abs() / (fd.abs() + 1e-3 * scale);
                 if err > 1e-3 {
@@ -910,6 +984,44 @@ mod tests {
             let onnx_b = g.wb_rb();
             assert_eq!(&onnx_b[..16], g.b);
             assert_eq!(&onnx_b[16..], g.b);
+        }
+    }
+
+    #[test]
+    fn the_step_loss_gradient_matches_finite_differences_and_skips_steps_without_a_target() {
+        for seed in [3, 4] {
+            let c = case(seed);
+            let (n, t_len) = (c.y.len(), c.d.steps);
+            // Targets that change along the window, and some steps without one.
+            let sy: Vec<f32> = (0..n * t_len)
+                .map(|k| {
+                    if k % 7 == 3 {
+                        f32::NAN
+                    } else {
+                        ((k / 2) % 2) as f32
+                    }
+                })
+                .collect();
+            let from = 1;
+            let steps = StepTargets { from, y: &sy };
+            let ws = Workspace::new(c.d, n);
+            let (grad, loss, _) = analytic_steps(&c, ws, Some(steps));
+            let p64: Vec<f64> = c.params.iter().map(|&x| x as f64).collect();
+            let ref_loss = loss_steps_f64(c.d, &p64, &c.windows, &c.y, &c.w, Some((from, &sy)));
+            assert!(
+                (loss - ref_loss).abs() < 1e-5 * ref_loss.max(1e-3),
+                "loss {loss} vs {ref_loss}"
+            );
+            let (plain, plain_loss, _) = analytic(&c);
+            assert!(loss > plain_loss + 1e-3, "{loss} vs {plain_loss}");
+            assert!(grad.iter().zip(&plain).any(|(a, b)| (a - b).abs() > 1e-4));
+            let worst = check_steps(&c, &grad, Some((from, &sy))).unwrap();
+            assert!(worst < 1e-3);
+            // Only the missing targets are skipped: with every step's target NaN it is the plain loss.
+            let none = vec![f32::NAN; n * t_len];
+            let ws = Workspace::new(c.d, n);
+            let (g_none, l_none, _) = analytic_steps(&c, ws, Some(StepTargets { from, y: &none }));
+            assert_eq!((g_none, l_none), (plain, plain_loss));
         }
     }
 
@@ -1071,6 +1183,7 @@ mod tests {
                 &c.y[part.clone()],
                 &c.w[part],
                 inv,
+                None,
                 &mut g,
             );
             for (s, x) in sum.iter_mut().zip(&g) {

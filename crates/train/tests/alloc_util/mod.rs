@@ -54,13 +54,13 @@ pub fn assert_training_allocates_nothing(kernel: Kernel, what: &str) {
     // Warm up once (one-time initialisation such as CPU feature detection is not a per-step cost).
     ws.load(&x, &idx);
     forward(&params, &mut ws, 16);
-    backward(&params, &mut ws, 16, &y, &w, 1.0 / 16.0, &mut grad);
+    backward(&params, &mut ws, 16, &y, &w, 1.0 / 16.0, None, &mut grad);
 
     let before = ALLOCS.load(Ordering::SeqCst);
     for _ in 0..5 {
         ws.load(&x, &idx);
         forward(&params, &mut ws, 16);
-        backward(&params, &mut ws, 16, &y, &w, 1.0 / 16.0, &mut grad);
+        backward(&params, &mut ws, 16, &y, &w, 1.0 / 16.0, None, &mut grad);
         adam.step(&mut params, &grad);
     }
     assert_eq!(
@@ -79,6 +79,7 @@ pub fn assert_training_allocates_nothing(kernel: Kernel, what: &str) {
         // With the rotation augmentation on: its per-window rotation (nalgebra's stack matrices) must not
         // allocate either.
         rotate_seed: Some(7),
+        steps: None,
     };
     let count = |epochs: usize| {
         let s = FitSettings {
