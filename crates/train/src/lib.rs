@@ -592,6 +592,8 @@ fn provenance(
         "val_split": cfg.val_split,
         "augment_rotation": cfg.augment_rotation,
         "patience": cfg.patience,
+        // The first step whose output is fitted besides the last (none on a warm start).
+        "step_loss_from": cfg.step_loss_from.filter(|&f| !warm && f + 1 < ds.window),
         "warm_start": warm,
     });
     match v {
@@ -861,6 +863,30 @@ mod tests {
         assert_eq!(a.meta.window, 6);
         assert_eq!(a.meta.provenance["windows"], json!(ds.len()));
         assert_eq!(a.meta.provenance["epochs_run"], json!(30));
+    }
+
+    #[test]
+    fn the_step_loss_changes_the_model_only_when_a_step_before_the_last_is_fitted_and_says_so() {
+        let ds = toy_dataset(400, 6, 1);
+        let with = |from: Option<usize>| {
+            train(
+                &ds,
+                &TrainConfig {
+                    step_loss_from: from,
+                    ..small_cfg()
+                },
+            )
+            .unwrap()
+        };
+        let plain = with(None);
+        let steps = with(Some(2));
+        assert_ne!(plain.weights, steps.weights);
+        assert_eq!(steps.meta.provenance["step_loss_from"], json!(2));
+        assert_eq!(plain.meta.provenance["step_loss_from"], json!(null));
+        // From the last step (window 6: step 5) on there is nothing besides the last step to fit.
+        let last = with(Some(5));
+        assert_eq!(last.weights, plain.weights);
+        assert_eq!(last.meta.provenance["step_loss_from"], json!(null));
     }
 
     #[test]
