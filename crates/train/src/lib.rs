@@ -142,6 +142,13 @@ impl TrainConfig {
     }
 }
 
+/// The first step the step loss fits, if it fits any: [`TrainConfig::step_loss_from`] on a fresh
+/// training whose window has a step between it and the last.
+fn step_loss_from(cfg: &TrainConfig, window: usize, warm: bool) -> Option<usize> {
+    cfg.step_loss_from
+        .filter(|&f| !warm && f < window.saturating_sub(1))
+}
+
 /// The step targets of [`TrainConfig::step_loss_from`] (`n × window`): at step `t` of window `k`, the
 /// target of window `k − (window − 1 − t)` (whose last row is that step's row) when it is of the same
 /// recording and trial as `k`; NaN otherwise.
@@ -419,8 +426,8 @@ pub fn train_with_progress(
         patience: cfg.patience,
     };
     let rotate_seed = |seed: u64| cfg.augment_rotation.then_some(seed);
-    let from = cfg.step_loss_from.unwrap_or(usize::MAX);
-    let step_targets = (!warm && from + 1 < ds.window).then(|| step_targets(ds));
+    let step_from = step_loss_from(cfg, ds.window, warm);
+    let step_targets = step_from.map(|_| step_targets(ds));
     let committee = !warm && cfg.members > 1;
     let (mut weights, report, cv, member_epochs) = if committee {
         let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
@@ -451,7 +458,7 @@ pub fn train_with_progress(
                 train: &train_idx,
                 val: &val_idx,
                 rotate_seed: rotate_seed(seed),
-                steps: step_targets.as_deref().map(|st| (from, st)),
+                steps: step_from.zip(step_targets.as_deref()),
             };
             let r = fit::fit(&mut p, &fd, &member_settings, &mut mrng, progress);
             let oof = forward_windows(&p, dims, &x, &val_idx);
@@ -515,7 +522,7 @@ pub fn train_with_progress(
             train: &train_idx,
             val: &val_idx,
             rotate_seed: rotate_seed(cfg.seed),
-            steps: step_targets.as_deref().map(|st| (from, st)),
+            steps: step_from.zip(step_targets.as_deref()),
         };
         let report = fit::fit(&mut params, &fd, &settings, &mut rng, progress);
         let epochs = vec![report.best_epoch.unwrap_or(report.epochs_run)];
@@ -593,7 +600,7 @@ fn provenance(
         "augment_rotation": cfg.augment_rotation,
         "patience": cfg.patience,
         // The first step whose output is fitted besides the last (none on a warm start).
-        "step_loss_from": cfg.step_loss_from.filter(|&f| !warm && f + 1 < ds.window),
+        "step_loss_from": step_loss_from(cfg, ds.window, warm),
         "warm_start": warm,
     });
     match v {
