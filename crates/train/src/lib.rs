@@ -150,19 +150,28 @@ fn step_loss_from(cfg: &TrainConfig, window: usize, warm: bool) -> Option<usize>
 }
 
 /// The step targets of [`TrainConfig::step_loss_from`] (`n × window`): at step `t` of window `k`, the
-/// target of window `k − (window − 1 − t)` (whose last row is that step's row) when it is of the same
-/// recording and trial as `k`; NaN otherwise.
+/// target of window `k − (window − 1 − t)`, whose last row is that step's row, when the windows between
+/// the two follow each other row by row (each is the one before moved on by a row: a recording's
+/// windows do, β-weighted override windows only where they are adjacent) and the two are of the same
+/// trial; NaN otherwise.
 fn step_targets(ds: &Dataset) -> Vec<f32> {
     let t_len = ds.window;
+    let wl = t_len * N_FEATURES;
     let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
     let trials = committee::trial_ids(&ds.windows, t_len, &per_recording);
     let mut st = vec![f32::NAN; ds.len() * t_len];
     let mut start = 0usize;
     for &n in &per_recording {
+        // How many windows before k follow each other row by row up to k.
+        let mut run = 0usize;
         for k in start..start + n {
+            let follows = k > start
+                && ds.windows[k * wl..(k + 1) * wl - N_FEATURES]
+                    == ds.windows[(k - 1) * wl + N_FEATURES..k * wl];
+            run = if follows { run + 1 } else { 0 };
             for t in 0..t_len {
                 let back = t_len - 1 - t;
-                if k >= start + back && trials[k - back] == trials[k] {
+                if back <= run && trials[k - back] == trials[k] {
                     st[k * t_len + t] = ds.targets[k - back];
                 }
             }
@@ -617,7 +626,7 @@ mod tests {
 
     /// A learnable toy task: assist is on when the error magnitude `e` was large over the window's end.
     #[test]
-    fn step_targets_are_each_steps_own_row_and_none_across_a_trial_or_recording_boundary() {
+    fn step_targets_are_each_steps_own_row_and_none_across_a_trial_a_recording_or_a_gap() {
         // Rows k: label on when k % 3 == 0; the cursor returns over `ret`.
         let rows = |n: usize, ret: std::ops::Range<usize>| -> Vec<Row> {
             (0..n)
@@ -652,29 +661,38 @@ mod tests {
             .unwrap();
         ds.push_recording(&rec("b.csv", rows(6, 0..0)), 1.0)
             .unwrap();
+        // Override windows as DAgger adds them: two adjacent, then one after a gap.
+        ds.windows_ending_at(&rec("c.csv", rows(12, 0..0)), &[5, 6, 9], 20.0)
+            .unwrap();
         let st = step_targets(&ds);
         assert_eq!(st.len(), ds.len() * w);
-        // Recording a: windows 0..9 end at rows 3..=11; its second trial starts at row 8, the first
-        // tracking row after the return. Recording b: windows 9..12 end at its rows 3..=5.
-        let trial = |rec_b: bool, r: usize| if rec_b { 2 } else { usize::from(r >= 8) };
-        for k in 0..ds.len() {
-            let (rec_b, last) = if k < 9 {
-                (false, k + 3)
-            } else {
-                (true, k - 9 + 3)
-            };
+        // (recording, last row) of every window, in order. Recording a's second trial starts at row 8,
+        // the first tracking row after its return.
+        let ends: Vec<(usize, usize)> = (3..12)
+            .map(|r| (0, r))
+            .chain((3..6).map(|r| (1, r)))
+            .chain([5, 6, 9].map(|r| (2, r)))
+            .collect();
+        let trial = |rec: usize, r: usize| if rec == 0 { usize::from(r >= 8) } else { 0 };
+        let mut with_target = 0;
+        for (k, &(src, last)) in ends.iter().enumerate() {
             for t in 0..w {
-                let r = last + t + 1 - w;
-                let want = (r >= w - 1 && trial(rec_b, r) == trial(rec_b, last))
+                let back = w - 1 - t;
+                let r = last as isize - back as isize;
+                let follows = (1..=back).all(|i| k >= i && ends[k - i] == (src, last - i));
+                let want = (follows && trial(src, r as usize) == trial(src, last))
                     .then(|| f32::from(u8::from(r % 3 == 0)));
                 let got = st[k * w + t];
                 assert_eq!(
                     (!got.is_nan()).then_some(got),
                     want,
-                    "window {k}, step {t} (row {r})"
+                    "window {k}, step {t} (recording {src}, row {r})"
                 );
+                with_target += usize::from(want.is_some());
             }
         }
+        // Not vacuous: both earlier steps with a target and without one occur.
+        assert!(with_target > ends.len() && with_target < ends.len() * w);
     }
 
     pub(crate) fn toy_dataset(n_rows: usize, window: usize, seed: u64) -> Dataset {
