@@ -1004,8 +1004,20 @@ mod tests {
                 .collect();
             let from = 1;
             let steps = StepTargets { from, y: &sy };
-            let ws = Workspace::new(c.d, n);
-            let (grad, loss, _) = analytic_steps(&c, ws, Some(steps));
+            // Every kernel this CPU has (the portable one always) and matrixmultiply give the same
+            // step-loss gradient, within rounding.
+            let (grad, loss, _) = analytic_steps(&c, Workspace::new(c.d, n), Some(steps));
+            let kernels = kernels_under_test().into_iter().map(Some).chain([None]);
+            for k in kernels {
+                let (g, l, _) = analytic_steps(&c, Workspace::with_kernel(c.d, n, k), Some(steps));
+                assert!((l - loss).abs() < 1e-6 * loss, "{k:?}: loss {l} vs {loss}");
+                let scale = grad.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+                let worst = g
+                    .iter()
+                    .zip(&grad)
+                    .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+                assert!(worst <= 1e-5 * scale, "{k:?}: gradient differs by {worst}");
+            }
             let p64: Vec<f64> = c.params.iter().map(|&x| x as f64).collect();
             let ref_loss = loss_steps_f64(c.d, &p64, &c.windows, &c.y, &c.w, Some((from, &sy)));
             assert!(
