@@ -48,14 +48,10 @@ pub fn replay(therapist: &DrawnTherapist, rows: &[Row]) -> Vec<bool> {
 /// whole-recording decision of [`replay`]). It knows nothing of the state before the window, where a
 /// model can guess it from what the window shows, so it is not a bound on a windowed model either.
 pub fn replay_windowed(therapist: &DrawnTherapist, rows: &[Row], window: usize) -> Vec<bool> {
+    let w = window.max(1);
     let mut decided = replay(therapist, rows);
-    for end in window.max(1) - 1..rows.len() {
-        let mut th = therapist.build();
-        let mut last = false;
-        for r in &rows[end + 1 - window.max(1)..=end] {
-            last = th.decide(&LocalState::from_f32(r.features), r.t);
-        }
-        decided[end] = last;
+    for end in w - 1..rows.len() {
+        decided[end] = replay(therapist, &rows[end + 1 - w..=end])[w - 1];
     }
     decided
 }

@@ -70,9 +70,10 @@ pub struct TrainConfig {
     /// experiments). [`train`] itself learns on the windows of the dataset it is given.
     pub window: usize,
     /// Also fit the read-out at every step of a window from this one (0-based) on, against the target
-    /// of the row there, with the same loss as at the last step; steps whose row lies in another trial
-    /// than the window's last, or before the recording's first window, have no target. `None`: the last
-    /// step only (the paper). Fresh training only: a warm start fine-tunes on the last step.
+    /// of the row there, with the same loss as at the last step; a step has no target when its row lies
+    /// in another trial than the window's last, or when the windows between the two do not follow each
+    /// other row by row (DAgger's override windows, where they are not adjacent). `None`: the last step
+    /// only (the paper). Fresh training only: a warm start fine-tunes on the last step.
     pub step_loss_from: Option<usize>,
 }
 
@@ -149,19 +150,18 @@ fn step_loss_from(cfg: &TrainConfig, window: usize, warm: bool) -> Option<usize>
         .filter(|&f| !warm && f < window.saturating_sub(1))
 }
 
-/// The step targets of [`TrainConfig::step_loss_from`] (`n × window`): at step `t` of window `k`, the
+/// The step targets of [`TrainConfig::step_loss_from`] (`n × window`, `trials` each window's trial from
+/// [`committee::trial_ids`]): at step `t` of window `k`, the
 /// target of window `k − (window − 1 − t)`, whose last row is that step's row, when the windows between
 /// the two follow each other row by row (each is the one before moved on by a row: a recording's
 /// windows do, β-weighted override windows only where they are adjacent) and the two are of the same
 /// trial; NaN otherwise.
-fn step_targets(ds: &Dataset) -> Vec<f32> {
+fn step_targets(ds: &Dataset, trials: &[usize]) -> Vec<f32> {
     let t_len = ds.window;
     let wl = t_len * N_FEATURES;
-    let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
-    let trials = committee::trial_ids(&ds.windows, t_len, &per_recording);
     let mut st = vec![f32::NAN; ds.len() * t_len];
     let mut start = 0usize;
-    for &n in &per_recording {
+    for n in ds.sources.iter().map(|s| s.windows) {
         // How many windows before k follow each other row by row up to k.
         let mut run = 0usize;
         for k in start..start + n {
@@ -435,12 +435,13 @@ pub fn train_with_progress(
         patience: cfg.patience,
     };
     let rotate_seed = |seed: u64| cfg.augment_rotation.then_some(seed);
+    // The demonstration's trials: the committee's folds and the step loss's boundaries.
+    let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
+    let trials = committee::trial_ids(&ds.windows, ds.window, &per_recording);
     let step_from = step_loss_from(cfg, ds.window, warm);
-    let step_targets = step_from.map(|_| step_targets(ds));
+    let step_targets = step_from.map(|_| step_targets(ds, &trials));
     let committee = !warm && cfg.members > 1;
     let (mut weights, report, cv, member_epochs) = if committee {
-        let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
-        let trials = committee::trial_ids(&ds.windows, ds.window, &per_recording);
         let (fold_of, k) = committee::trial_folds(&trials, cfg.members);
         let n_trials = trials.last().map_or(0, |t| t + 1);
         // One member per fold: trained on the other folds' trials, stopped on its own. With one trial
@@ -624,7 +625,6 @@ mod tests {
     use iart_data::recording::{Recording, Row};
     use std::path::PathBuf;
 
-    /// A learnable toy task: assist is on when the error magnitude `e` was large over the window's end.
     #[test]
     fn step_targets_are_each_steps_own_row_and_none_across_a_trial_a_recording_or_a_gap() {
         // Rows k: label on when k % 3 == 0; the cursor returns over `ret`.
@@ -664,7 +664,8 @@ mod tests {
         // Override windows as DAgger adds them: two adjacent, then one after a gap.
         ds.windows_ending_at(&rec("c.csv", rows(12, 0..0)), &[5, 6, 9], 20.0)
             .unwrap();
-        let st = step_targets(&ds);
+        let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
+        let st = step_targets(&ds, &committee::trial_ids(&ds.windows, w, &per_recording));
         assert_eq!(st.len(), ds.len() * w);
         // (recording, last row) of every window, in order. Recording a's second trial starts at row 8,
         // the first tracking row after its return.
@@ -695,6 +696,7 @@ mod tests {
         assert!(with_target > ends.len() && with_target < ends.len() * w);
     }
 
+    /// A learnable toy task: assist is on when the error magnitude `e` was large over the window's end.
     pub(crate) fn toy_dataset(n_rows: usize, window: usize, seed: u64) -> Dataset {
         use rand::Rng;
         let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);

@@ -1,7 +1,8 @@
 //! The hand-written LSTM kernels of the trainer: a batched forward pass that keeps every activation, its
 //! exact backward pass (BPTT), the weighted-MSE loss on a sigmoid read-out (at the last step, and
-//! optionally at earlier ones too: [`StepTargets`]), Keras-style initialisation and Adam. Pure: values in, values out, all buffers preallocated in a [`Workspace`] so a training step allocates
-//! nothing. The maths is ONNX's LSTM (gate order i, o, f, c; default sigmoid/tanh/tanh) followed by
+//! optionally at earlier ones too: [`StepTargets`]), Keras-style initialisation and Adam. Pure: values
+//! in, values out, all buffers preallocated in a [`Workspace`] so a training step allocates nothing. The
+//! maths is ONNX's LSTM (gate order i, o, f, c; default sigmoid/tanh/tanh) followed by
 //! `p = σ(h_T · w_out + b_out)`, so trained parameters export to `iart_model` unchanged.
 //!
 //! # Layout
