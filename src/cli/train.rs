@@ -68,6 +68,11 @@ pub struct TrainArgs {
     /// Committee members, one per fold of the demonstration's trials (generalise: 5; paper: 1).
     #[arg(long)]
     pub members: Option<usize>,
+    /// Train on every N-th window of each run, the rows between fitted by the step loss (generalise: 2;
+    /// 1 = every window; counts only with the generalise preset's step loss, and at most 30 at a
+    /// 60-sample window).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    pub stride: Option<u16>,
     /// Features the LSTM reads, comma-separated names or `all` (generalise: `e,v,is_track`; paper: all).
     #[arg(long, value_parser = parse_inputs)]
     pub inputs: Option<Inputs>,
@@ -128,6 +133,7 @@ impl TrainArgs {
             members: self.members.unwrap_or(d.members),
             window: self.window.unwrap_or(d.window),
             step_loss_from: d.step_loss_from,
+            stride: self.stride.map_or(d.stride, usize::from),
         }
     }
 }
@@ -505,6 +511,11 @@ mod tests {
             (30, 5),
             "--window overrides the preset's"
         );
+        let one = TrainArgs::parse_from_args(["a.csv", "-o", "m.onnx", "--stride", "1"])
+            .unwrap()
+            .config();
+        assert_eq!((one.stride, TrainConfig::generalising().stride), (1, 2));
+        assert!(TrainArgs::parse_from_args(["a.csv", "-o", "m.onnx", "--stride", "0"]).is_err());
         assert!(
             TrainArgs::parse_from_args(["a.csv", "-o", "m.onnx", "--inputs", "speed"]).is_err()
         );

@@ -438,6 +438,7 @@ pub fn run(cfg: &GeneraliseConfig, log: &mut dyn FnMut(&str)) -> anyhow::Result<
                 "epochs": t.epochs, "hidden": t.hidden, "members": t.members, "lr": t.lr,
                 "batch": t.batch, "patience": t.patience, "inputs": t.inputs.names(),
                 "augment_rotation": t.augment_rotation, "val_split": t.val_split,
+                "step_loss_from": t.step_loss_from, "stride": t.stride,
             },
             "compare_paper": cfg.compare_paper,
         }),

@@ -75,6 +75,12 @@ pub struct TrainConfig {
     /// other row by row (DAgger's override windows, where they are not adjacent). `None`: the last step
     /// only (the paper). Fresh training only: a warm start fine-tunes on the last step.
     pub step_loss_from: Option<usize>,
+    /// With the step loss, train on every `stride`-th window of each run of windows that follow each
+    /// other row by row, and on the last of each run and of each trial; a window left out has its
+    /// row's target fitted at a step of the next window kept, which follows it by fewer than `stride`
+    /// rows. Counted only while `stride ≤ window − step_loss_from`, so that every row keeps a fitted
+    /// step; 1 (and any training without the step loss) trains on every window.
+    pub stride: usize,
 }
 
 impl Default for TrainConfig {
@@ -97,6 +103,7 @@ impl Default for TrainConfig {
             members: 1,
             window: 30,
             step_loss_from: None,
+            stride: 1,
         }
     }
 }
@@ -126,7 +133,8 @@ impl TrainConfig {
     /// The default of `iart train`: the LSTM reads the error's magnitude, the speed and the phase
     /// ([`Inputs::MAGNITUDES`]) over the last two seconds (a therapist who waits for the patient to
     /// correct has decided on more than one), a committee of small LSTMs, one per fold of the
-    /// demonstration's trials, each early-stopped on its held-out trials, folded into one graph. Chosen by
+    /// demonstration's trials, each early-stopped on its held-out trials, folded into one graph; the
+    /// read-out fitted at every step of the window's second half, on every second window. Chosen by
     /// the measurements in the README (the generalisation experiment's selection seeds).
     pub fn generalising() -> TrainConfig {
         TrainConfig {
@@ -138,10 +146,15 @@ impl TrainConfig {
             members: 5,
             window: 60,
             step_loss_from: Some(30),
+            stride: STRIDE,
             ..TrainConfig::default()
         }
     }
 }
+
+/// [`TrainConfig::generalising`]'s stride: every second window, the rows of those left out fitted by
+/// the step loss of the next (the README has the measurements).
+const STRIDE: usize = 2;
 
 /// The first step the step loss fits, if it fits any: [`TrainConfig::step_loss_from`] on a fresh
 /// training whose window has a step between it and the last.
@@ -156,29 +169,51 @@ fn step_loss_from(cfg: &TrainConfig, window: usize, warm: bool) -> Option<usize>
 /// the two follow each other row by row (each is the one before moved on by a row: a recording's
 /// windows do, β-weighted override windows only where they are adjacent) and the two are of the same
 /// trial; NaN otherwise.
-fn step_targets(ds: &Dataset, trials: &[usize]) -> Vec<f32> {
+fn step_targets(ds: &Dataset, runs: &[usize], trials: &[usize]) -> Vec<f32> {
     let t_len = ds.window;
-    let wl = t_len * N_FEATURES;
     let mut st = vec![f32::NAN; ds.len() * t_len];
+    for (k, &run) in runs.iter().enumerate() {
+        for t in 0..t_len {
+            let back = t_len - 1 - t;
+            if back <= run && trials[k - back] == trials[k] {
+                st[k * t_len + t] = ds.targets[k - back];
+            }
+        }
+    }
+    st
+}
+
+/// For every window, how many windows before it follow each other row by row up to it (each the one
+/// before moved on by a row, within one recording): 0 where a run starts.
+fn runs(ds: &Dataset) -> Vec<usize> {
+    let wl = ds.window * N_FEATURES;
+    let mut runs = Vec::with_capacity(ds.len());
     let mut start = 0usize;
     for n in ds.sources.iter().map(|s| s.windows) {
-        // How many windows before k follow each other row by row up to k.
         let mut run = 0usize;
         for k in start..start + n {
             let follows = k > start
                 && ds.windows[k * wl..(k + 1) * wl - N_FEATURES]
                     == ds.windows[(k - 1) * wl + N_FEATURES..k * wl];
             run = if follows { run + 1 } else { 0 };
-            for t in 0..t_len {
-                let back = t_len - 1 - t;
-                if back <= run && trials[k - back] == trials[k] {
-                    st[k * t_len + t] = ds.targets[k - back];
-                }
-            }
+            runs.push(run);
         }
         start += n;
     }
-    st
+    runs
+}
+
+/// The stride [`TrainConfig::stride`] asks for, where it counts: with the step loss from `from` on
+/// windows of `window` samples, at most `window − from`; otherwise 1.
+fn stride_of(cfg: &TrainConfig, window: usize, from: Option<usize>) -> usize {
+    from.map_or(1, |f| cfg.stride.clamp(1, window - f))
+}
+
+/// Whether window `k` is trained on at `stride` ([`TrainConfig::stride`]): every `stride`-th of its run
+/// (`runs` from [`runs`]), and the last of its run and of its trial.
+fn kept(k: usize, stride: usize, runs: &[usize], trials: &[usize]) -> bool {
+    let ends_run = runs.get(k + 1).is_none_or(|&r| r == 0) || trials[k + 1] != trials[k];
+    runs[k].is_multiple_of(stride) || ends_run
 }
 
 /// Out-of-fold outputs of a committee: each window scored by the member that did not see its trial.
@@ -439,7 +474,18 @@ pub fn train_with_progress(
     let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
     let trials = committee::trial_ids(&ds.windows, ds.window, &per_recording);
     let step_from = step_loss_from(cfg, ds.window, warm);
-    let step_targets = step_from.map(|_| step_targets(ds, &trials));
+    let runs = runs(ds);
+    let step_targets = step_from.map(|_| step_targets(ds, &runs, &trials));
+    let stride = stride_of(cfg, ds.window, step_from);
+    let thin = |idx: Vec<usize>| -> Vec<usize> {
+        match stride {
+            1 => idx,
+            s => idx
+                .into_iter()
+                .filter(|&k| kept(k, s, &runs, &trials))
+                .collect(),
+        }
+    };
     let committee = !warm && cfg.members > 1;
     let (mut weights, report, cv, member_epochs) = if committee {
         let (fold_of, k) = committee::trial_folds(&trials, cfg.members);
@@ -458,6 +504,7 @@ pub fn train_with_progress(
             } else {
                 ((0..ds.len()).collect(), Vec::new())
             };
+            let train_idx = thin(train_idx);
             let seed = cfg.seed.wrapping_add(0x9E37_79B9 * f as u64);
             let mut mrng = rand_pcg::Pcg64::seed_from_u64(seed);
             let mut p = lstm::init_params(dims, &mut mrng);
@@ -525,6 +572,7 @@ pub fn train_with_progress(
         (folded, report, cv, member_epochs)
     } else {
         let (train_idx, val_idx) = data::split_indices(ds.len(), cfg.val_split);
+        let train_idx = thin(train_idx);
         let fd = fit::FitData {
             x: &x,
             targets: &ds.targets,
@@ -611,6 +659,8 @@ fn provenance(
         "patience": cfg.patience,
         // The first step whose output is fitted besides the last (none on a warm start).
         "step_loss_from": step_loss_from(cfg, ds.window, warm),
+        // Every how many windows of a run were trained on (1: all).
+        "stride": stride_of(cfg, ds.window, step_loss_from(cfg, ds.window, warm)),
         "warm_start": warm,
     });
     match v {
@@ -625,36 +675,42 @@ mod tests {
     use iart_data::recording::{Recording, Row};
     use std::path::PathBuf;
 
-    #[test]
-    fn step_targets_are_each_steps_own_row_and_none_across_a_trial_a_recording_or_a_gap() {
-        // Rows k: label on when k % 3 == 0; the cursor returns over `ret`.
-        let rows = |n: usize, ret: std::ops::Range<usize>| -> Vec<Row> {
-            (0..n)
-                .map(|k| Row {
-                    seq: k as u32,
-                    t: k as f64 / 30.0,
-                    features: [
-                        0.0,
-                        0.0,
-                        0.0,
-                        k as f32,
-                        50.0,
-                        10.0,
-                        if ret.contains(&k) { 0.0 } else { 1.0 },
-                    ],
-                    pos: [0.0; 3],
-                    label: if k % 3 == 0 { 2 } else { 1 },
-                    p_assist: f32::NAN,
-                    assist: 0,
-                    source: 2,
-                })
-                .collect()
-        };
-        let rec = |name: &str, rows: Vec<Row>| Recording {
+    /// `n` rows whose error is the row's number, labelled on when it is a multiple of 3; the cursor
+    /// returns over `ret`.
+    fn counting_rows(n: usize, ret: std::ops::Range<usize>) -> Vec<Row> {
+        (0..n)
+            .map(|k| Row {
+                seq: k as u32,
+                t: k as f64 / 30.0,
+                features: [
+                    0.0,
+                    0.0,
+                    0.0,
+                    k as f32,
+                    50.0,
+                    10.0,
+                    if ret.contains(&k) { 0.0 } else { 1.0 },
+                ],
+                pos: [0.0; 3],
+                label: if k % 3 == 0 { 2 } else { 1 },
+                p_assist: f32::NAN,
+                assist: 0,
+                source: 2,
+            })
+            .collect()
+    }
+
+    fn recording(name: &str, rows: Vec<Row>) -> Recording {
+        Recording {
             path: PathBuf::from(name),
             rows,
             torn_tail: false,
-        };
+        }
+    }
+
+    #[test]
+    fn step_targets_are_each_steps_own_row_and_none_across_a_trial_a_recording_or_a_gap() {
+        let (rows, rec) = (counting_rows, recording);
         let w = 4;
         let mut ds = Dataset::new(w);
         ds.push_recording(&rec("a.csv", rows(12, 6..8)), 1.0)
@@ -665,7 +721,11 @@ mod tests {
         ds.windows_ending_at(&rec("c.csv", rows(12, 0..0)), &[5, 6, 9], 20.0)
             .unwrap();
         let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
-        let st = step_targets(&ds, &committee::trial_ids(&ds.windows, w, &per_recording));
+        let st = step_targets(
+            &ds,
+            &runs(&ds),
+            &committee::trial_ids(&ds.windows, w, &per_recording),
+        );
         assert_eq!(st.len(), ds.len() * w);
         // (recording, last row) of every window, in order. Recording a's second trial starts at row 8,
         // the first tracking row after its return.
@@ -865,6 +925,86 @@ mod tests {
             seed: 5,
             ..TrainConfig::default()
         }
+    }
+
+    #[test]
+    fn a_stride_leaves_out_only_windows_whose_row_a_kept_window_fits_at_a_step_loss_step() {
+        let (w, from) = (6, 2);
+        let mut ds = Dataset::new(w);
+        ds.push_recording(&recording("a.csv", counting_rows(40, 15..19)), 1.0)
+            .unwrap();
+        ds.push_recording(&recording("b.csv", counting_rows(9, 0..0)), 1.0)
+            .unwrap();
+        ds.windows_ending_at(
+            &recording("c.csv", counting_rows(30, 0..0)),
+            &[8, 9, 10, 20],
+            20.0,
+        )
+        .unwrap();
+        let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
+        let trials = committee::trial_ids(&ds.windows, w, &per_recording);
+        let runs = runs(&ds);
+        let st = step_targets(&ds, &runs, &trials);
+        let cfg = |stride| TrainConfig {
+            step_loss_from: Some(from),
+            stride,
+            ..TrainConfig::default()
+        };
+        // At most window − from: the oldest step fitted is then the one just after the kept window before.
+        assert_eq!(stride_of(&cfg(9), w, Some(from)), w - from);
+        assert_eq!(stride_of(&cfg(3), w, None), 1);
+        let mut counts = Vec::new();
+        for stride in 1..=w - from {
+            let keep: Vec<usize> = (0..ds.len())
+                .filter(|&k| kept(k, stride, &runs, &trials))
+                .collect();
+            for k in 0..ds.len() {
+                let fitted = keep.iter().any(|&j| {
+                    j >= k
+                        && j - k <= w - 1 - from
+                        && st[j * w + (w - 1 - (j - k))] == ds.targets[k]
+                });
+                assert!(
+                    fitted,
+                    "stride {stride}: window {k}'s row is fitted nowhere"
+                );
+            }
+            // The lone override window and the last of each recording and trial are kept.
+            for k in [ds.len() - 1, ds.len() - 2, per_recording[0] - 1] {
+                assert!(keep.contains(&k), "stride {stride}: {k} left out");
+            }
+            counts.push(keep.len());
+        }
+        assert_eq!(counts[0], ds.len());
+        assert!(
+            counts.windows(2).all(|c| c[1] < c[0]),
+            "a longer stride keeps fewer windows: {counts:?}"
+        );
+        assert!(counts[1] <= ds.len() / 2 + 6, "{counts:?} of {}", ds.len());
+    }
+
+    #[test]
+    fn a_stride_changes_the_model_only_with_the_step_loss_and_says_so() {
+        let ds = toy_dataset(400, 6, 1);
+        let with = |from: Option<usize>, stride: usize| {
+            train(
+                &ds,
+                &TrainConfig {
+                    step_loss_from: from,
+                    stride,
+                    ..small_cfg()
+                },
+            )
+            .unwrap()
+        };
+        let (all, thinned) = (with(Some(2), 1), with(Some(2), 2));
+        assert_ne!(all.weights, thinned.weights);
+        assert_eq!(all.meta.provenance["stride"], json!(1));
+        assert_eq!(thinned.meta.provenance["stride"], json!(2));
+        // Without the step loss a left-out window's row would be fitted nowhere: every window trains.
+        let (plain, plain_stride) = (with(None, 1), with(None, 2));
+        assert_eq!(plain.weights, plain_stride.weights);
+        assert_eq!(plain_stride.meta.provenance["stride"], json!(1));
     }
 
     #[test]
