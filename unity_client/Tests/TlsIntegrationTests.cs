@@ -44,6 +44,10 @@ namespace Iart.Client.Tests
             ClientOptions o = IartClient.DefaultOptions();
             o.Tls = tls;
             o.AutoReconnect = autoReconnect;
+            // Twice the default: on a loaded 2-core machine Mono once took over 2 s to report the alert a
+            // --tls13-only server had sent within a millisecond, and the refusal read as a timeout.
+            // ExpectRefused still asserts an answer within 5 s.
+            o.ConnectTimeoutMs = 4000;
             return new IartClient(host, port, new SessionConfig { ClientName = "nunit-tls", Patient = patient, Mode = Mode.Assist }, o);
         }
 
