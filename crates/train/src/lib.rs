@@ -474,16 +474,17 @@ pub fn train_with_progress(
     let per_recording: Vec<usize> = ds.sources.iter().map(|s| s.windows).collect();
     let trials = committee::trial_ids(&ds.windows, ds.window, &per_recording);
     let step_from = step_loss_from(cfg, ds.window, warm);
-    let runs = runs(ds);
-    let step_targets = step_from.map(|_| step_targets(ds, &runs, &trials));
+    // The windows' runs, only where the step loss needs them (its targets and the stride).
+    let runs = step_from.map(|_| runs(ds));
+    let step_targets = runs.as_ref().map(|r| step_targets(ds, r, &trials));
     let stride = stride_of(cfg, ds.window, step_from);
     let thin = |idx: Vec<usize>| -> Vec<usize> {
-        match stride {
-            1 => idx,
-            s => idx
+        match (stride, &runs) {
+            (s, Some(runs)) if s > 1 => idx
                 .into_iter()
-                .filter(|&k| kept(k, s, &runs, &trials))
+                .filter(|&k| kept(k, s, runs, &trials))
                 .collect(),
+            _ => idx,
         }
     };
     let committee = !warm && cfg.members > 1;
@@ -623,6 +624,7 @@ fn provenance(
     hidden: usize,
     warm: bool,
 ) -> Map<String, Value> {
+    let step_from = step_loss_from(cfg, ds.window, warm);
     let data: Vec<Value> = ds
         .sources
         .iter()
@@ -658,9 +660,9 @@ fn provenance(
         "augment_rotation": cfg.augment_rotation,
         "patience": cfg.patience,
         // The first step whose output is fitted besides the last (none on a warm start).
-        "step_loss_from": step_loss_from(cfg, ds.window, warm),
+        "step_loss_from": step_from,
         // Every how many windows of a run were trained on (1: all).
-        "stride": stride_of(cfg, ds.window, step_loss_from(cfg, ds.window, warm)),
+        "stride": stride_of(cfg, ds.window, step_from),
         "warm_start": warm,
     });
     match v {

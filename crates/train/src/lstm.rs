@@ -371,11 +371,42 @@ pub fn forward<'w>(params: &[f32], ws: &'w mut Workspace, batch: usize) -> &'w [
     }
     let last = &ws.hid[(t_len - 1) * b * h..t_len * b * h];
     for j in 0..b {
-        let hj = &last[j * h..(j + 1) * h];
-        let z: f32 = hj.iter().zip(p.w_out).map(|(a, w)| a * w).sum::<f32>() + p.b_out;
-        ws.prob[j] = fastmath::sigmoid(z);
+        ws.prob[j] = read_out(&last[j * h..(j + 1) * h], &p);
     }
     &ws.prob[..b]
+}
+
+/// The read-out of one hidden state `hj`: `σ(hj·w_out + b_out)`.
+fn read_out(hj: &[f32], p: &Grads<'_>) -> f32 {
+    let z: f32 = hj.iter().zip(p.w_out).map(|(a, w)| a * w).sum::<f32>() + p.b_out;
+    fastmath::sigmoid(z)
+}
+
+/// The weighted squared error `wj (pj − y)² · inv_wsum` of the read-out `pj` of `hj`: returns it and adds
+/// its gradient to `gw_out`, `gb_out` and `dh` (`dL/dhj`).
+#[allow(clippy::too_many_arguments)]
+fn read_out_backward(
+    pj: f32,
+    y: f32,
+    wj: f32,
+    inv_wsum: f32,
+    hj: &[f32],
+    w_out: &[f32],
+    gw_out: &mut [f32],
+    gb_out: &mut f32,
+    dh: &mut [f32],
+) -> f64 {
+    let err = pj - y;
+    // dL/dz = 2 wj (p − y) / S · p (1 − p).
+    let dz = 2.0 * wj * err * inv_wsum * pj * (1.0 - pj);
+    *gb_out += dz;
+    for (g, hk) in gw_out.iter_mut().zip(hj) {
+        *g += dz * hk;
+    }
+    for (d, w) in dh.iter_mut().zip(w_out) {
+        *d += dz * w;
+    }
+    (wj * err * err * inv_wsum) as f64
 }
 
 /// Targets for the read-out at the steps before a window's last ([`backward`]'s step loss).
@@ -430,21 +461,20 @@ pub fn backward(
     {
         let gw_out = &mut grad[off_wo..off_bo];
         gw_out.fill(0.0);
+        ws.dh[..b * h].fill(0.0);
         let mut gb_out = 0.0f32;
         for j in 0..b {
-            let pj = ws.prob[j];
-            let err = pj - targets[j];
-            loss += (weights[j] * err * err * inv_wsum) as f64;
-            let dz = 2.0 * weights[j] * err * inv_wsum * pj * (1.0 - pj);
-            gb_out += dz;
-            let hj = &ws.hid[last + j * h..last + (j + 1) * h];
-            for (g, hk) in gw_out.iter_mut().zip(hj) {
-                *g += dz * hk;
-            }
-            let dh = &mut ws.dh[j * h..(j + 1) * h];
-            for (d, w) in dh.iter_mut().zip(p.w_out) {
-                *d = dz * w;
-            }
+            loss += read_out_backward(
+                ws.prob[j],
+                targets[j],
+                weights[j],
+                inv_wsum,
+                &ws.hid[last + j * h..last + (j + 1) * h],
+                p.w_out,
+                gw_out,
+                &mut gb_out,
+                &mut ws.dh[j * h..(j + 1) * h],
+            );
         }
         grad[off_bo] = gb_out;
     }
@@ -465,18 +495,17 @@ pub fn backward(
                     continue;
                 }
                 let hj = &ht[j * h..(j + 1) * h];
-                let z: f32 = hj.iter().zip(p.w_out).map(|(a, w)| a * w).sum::<f32>() + p.b_out;
-                let pj = fastmath::sigmoid(z);
-                let err = pj - y;
-                loss += (weights[j] * err * err * inv_wsum) as f64;
-                let dz = 2.0 * weights[j] * err * inv_wsum * pj * (1.0 - pj);
-                gb_out += dz;
-                for (g, hk) in grad[off_wo..off_bo].iter_mut().zip(hj) {
-                    *g += dz * hk;
-                }
-                for (dh, w) in ws.dh[j * h..(j + 1) * h].iter_mut().zip(p.w_out) {
-                    *dh += dz * w;
-                }
+                loss += read_out_backward(
+                    read_out(hj, &p),
+                    y,
+                    weights[j],
+                    inv_wsum,
+                    hj,
+                    p.w_out,
+                    &mut grad[off_wo..off_bo],
+                    &mut gb_out,
+                    &mut ws.dh[j * h..(j + 1) * h],
+                );
             }
             grad[off_bo] += gb_out;
         }
