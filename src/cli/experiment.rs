@@ -290,12 +290,15 @@ pub struct SpecialArgs {
     /// Test session length (s).
     #[arg(long, default_value_t = SpecialOptions::default().test_seconds)]
     pub test_seconds: f64,
-    /// Training epochs.
-    #[arg(long, default_value_t = SpecialOptions::default().epochs)]
-    pub epochs: usize,
-    /// LSTM units.
-    #[arg(long, default_value_t = SpecialOptions::default().hidden)]
-    pub hidden: usize,
+    /// Training preset (as `iart train --preset`): `generalise` (the default) or `paper`.
+    #[arg(long, value_enum, default_value_t = SpecialOptions::default().preset)]
+    pub preset: iart_train::Preset,
+    /// Training epochs (default: the preset's).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// LSTM units (default: the preset's).
+    #[arg(long)]
+    pub hidden: Option<usize>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -314,6 +317,7 @@ impl From<SpecialArgs> for SpecialOptions {
             curve: a.curve,
             demo_seconds: a.demo_seconds,
             test_seconds: a.test_seconds,
+            preset: a.preset,
             epochs: a.epochs,
             hidden: a.hidden,
             threads: a.threads,

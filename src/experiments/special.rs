@@ -1,6 +1,7 @@
 //! `iart experiment special`: the paper's special case, assistance when the patient stops, reproduced on
 //! the simulator. An `on-stop` therapist, who presses the key when the cursor has nearly stopped for a
-//! while whatever the error, demonstrates; an LSTM is trained on that one demonstration; the model then
+//! while whatever the error, demonstrates; an LSTM is trained on that one demonstration as `iart
+//! train` trains (the generalise preset by default, `--preset paper` for the paper's); the model then
 //! assists in closed loop on a fresh test session (the on-stop therapist's would-be key recorded as the
 //! shadow label). The same fresh session is also run with the on-stop therapist assisting and with the
 //! generic `history` therapist (error with history) assisting. Reported: box plots of the cursor speed
@@ -11,8 +12,9 @@
 //! # Decisions
 //! - **Speed at the switch**: `v` of the state on which the policy decided to switch on (row `k` with
 //!   assistance on and row `k − 1` off, tracking only), as `dagger` does for `e`. A stopped hand still
-//!   trembles, so the instantaneous `v` is noisy; the mean `v` over the second before the switch (the
-//!   model's window) is reported beside it (`v_mean_1s_at_switch_on`, a second box plot).
+//!   trembles, so the instantaneous `v` is noisy; the mean `v` over the second before the switch (30
+//!   samples at the task's 30 Hz, whatever the model's window) is reported beside it
+//!   (`v_mean_1s_at_switch_on`, a second box plot).
 //! - **Agreement** is scored on the rows the model decided (warm-up rows left out, as `iart report`
 //!   does), against the on-stop therapist's key for the same states.
 //! - **Longer sessions than the paper's 2 minutes**: the simulated patient stops only every 20 s or so,
@@ -50,6 +52,9 @@ pub const PAPER_FINDING: &str =
 const ON_STOP: &str = "on-stop";
 const GENERIC: &str = "history";
 
+/// The sessions' sample rate (Hz): the task's.
+const SPEC_RATE_HZ: f64 = 30.0;
+
 /// The settings of `iart experiment special`, as plain values (its flags are
 /// [`crate::cli::experiment::SpecialArgs`]).
 #[derive(Debug, Clone)]
@@ -68,10 +73,12 @@ pub struct SpecialOptions {
     pub demo_seconds: f64,
     /// Test session length (s).
     pub test_seconds: f64,
-    /// Training epochs.
-    pub epochs: usize,
-    /// LSTM units.
-    pub hidden: usize,
+    /// Training preset (as `iart train --preset`): `generalise` (the default) or `paper`.
+    pub preset: iart_train::Preset,
+    /// Training epochs (default: the preset's).
+    pub epochs: Option<usize>,
+    /// LSTM units (default: the preset's).
+    pub hidden: Option<usize>,
     /// Worker threads (default: all cores).
     pub threads: Option<usize>,
     /// Skip the PNG plots.
@@ -89,8 +96,9 @@ impl Default for SpecialOptions {
             curve: "helix".into(),
             demo_seconds: 300.0,
             test_seconds: 300.0,
-            epochs: 60,
-            hidden: 100,
+            preset: iart_train::Preset::Generalise,
+            epochs: None,
+            hidden: None,
             threads: None,
             no_plots: false,
         }
@@ -211,9 +219,12 @@ pub fn run(a: &SpecialOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<Spec
     let cs = CurveSpec::named(&a.curve);
     let curve = sim_cli::load_curve(&cs)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let d = TrainConfig::default();
+    let d = a.preset.config();
     let threads = a.threads.unwrap_or(d.threads);
     let window = d.window;
+    // The mean speed "over the second before" a switch is one second of samples whatever the model's
+    // window.
+    let second = SPEC_RATE_HZ as usize;
 
     // 1. The on-stop therapist demonstrates.
     let spec = SimSpec {
@@ -224,7 +235,7 @@ pub fn run(a: &SpecialOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<Spec
         assist_returning: false,
         seconds: a.demo_seconds,
         seed: a.seed.wrapping_mul(1000),
-        rate_hz: 30.0,
+        rate_hz: SPEC_RATE_HZ,
     };
     // Each recording with its sidecar, `<name>.csv`; `model` marks a closed-loop (assist) run.
     let save = |name: &str, spec: &SimSpec, rows: &[Row], model: Option<&str>| {
@@ -240,7 +251,7 @@ pub fn run(a: &SpecialOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<Spec
     };
     let demo = sim_cli::simulate_rows(&spec)?;
     let demo_path = save("demo-on-stop", &spec, &demo, None)?;
-    let demo_fig = speed_figures("demonstration", &demo, &assist_of(&demo), window);
+    let demo_fig = speed_figures("demonstration", &demo, &assist_of(&demo), second);
     log(&format!(
         "demonstration: {} rows, {} switches on, {:.1} % of tracking assisted",
         demo.len(),
@@ -252,8 +263,8 @@ pub fn run(a: &SpecialOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<Spec
     let ds = train::load_files(std::slice::from_ref(&demo_path), window)
         .with_context(|| format!("the demonstration {}", demo_path.display()))?;
     let tcfg = TrainConfig {
-        epochs: a.epochs,
-        hidden: a.hidden,
+        epochs: a.epochs.unwrap_or(d.epochs),
+        hidden: a.hidden.unwrap_or(d.hidden),
         threads,
         seed: a.seed,
         ..d
@@ -312,7 +323,7 @@ pub fn run(a: &SpecialOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<Spec
     ];
     let policies: Vec<SpeedFigures> = runs
         .iter()
-        .map(|(n, rows)| speed_figures(n, rows, &assist_of(rows), window))
+        .map(|(n, rows)| speed_figures(n, rows, &assist_of(rows), second))
         .collect();
     let v: Vec<Vec<f64>> = runs
         .iter()
@@ -320,7 +331,7 @@ pub fn run(a: &SpecialOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<Spec
         .collect();
     let v1s: Vec<Vec<f64>> = runs
         .iter()
-        .map(|(_, rows)| v_mean_at_switch_on(rows, &assist_of(rows), window))
+        .map(|(_, rows)| v_mean_at_switch_on(rows, &assist_of(rows), second))
         .collect();
     let pairs = |x: &[Vec<f64>]| -> Vec<(&'static str, Option<TTest>)> {
         vec![
@@ -371,11 +382,13 @@ pub fn run(a: &SpecialOptions, log: &mut dyn FnMut(&str)) -> anyhow::Result<Spec
         train: json!({
             "windows": ds.len(), "epochs": out.epochs_run, "seconds": train_seconds,
             "threads": threads, "model": policy.id(),
+            "members": out.meta.provenance.get("members"),
         }),
         paper: PAPER_FINDING,
         settings: json!({
             "seed": a.seed, "subject": a.subject, "curve": cs.label(), "demo_seconds": a.demo_seconds,
-            "test_seconds": a.test_seconds, "epochs": a.epochs, "hidden": a.hidden,
+            "test_seconds": a.test_seconds, "preset": a.preset, "epochs": tcfg.epochs,
+            "hidden": tcfg.hidden, "window": window, "members": tcfg.members,
             "demonstrator": ON_STOP, "generic": GENERIC,
         }),
     };

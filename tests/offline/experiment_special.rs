@@ -16,11 +16,29 @@ fn iart(args: &[&str]) -> std::process::Output {
         .expect("run iart")
 }
 
-/// `v` at the off→on switches while tracking, from a recording's `assist` column.
+/// The rows at which assistance switches off→on while tracking, from a recording's `assist` column.
+fn switches_on(rows: &[Row]) -> Vec<usize> {
+    (1..rows.len())
+        .filter(|&k| rows[k].assist == 1 && rows[k - 1].assist == 0 && rows[k].features[6] >= 0.5)
+        .collect()
+}
+
+/// `v` at the off→on switches while tracking.
 fn v_at_switch_on(rows: &[Row]) -> Vec<f64> {
-    rows.windows(2)
-        .filter(|w| w[1].assist == 1 && w[0].assist == 0 && w[1].features[6] >= 0.5)
-        .map(|w| w[1].features[5] as f64)
+    switches_on(rows)
+        .into_iter()
+        .map(|k| rows[k].features[5] as f64)
+        .collect()
+}
+
+/// The mean `v` over the 30 rows (one second) up to each off→on switch while tracking.
+fn v_mean_1s_at_switch_on(rows: &[Row]) -> Vec<f64> {
+    switches_on(rows)
+        .into_iter()
+        .map(|k| {
+            let w = &rows[(k + 1).saturating_sub(30)..=k];
+            w.iter().map(|r| r.features[5] as f64).sum::<f64>() / w.len() as f64
+        })
         .collect()
 }
 
@@ -43,7 +61,8 @@ fn null_or_within(v: &serde_json::Value, max: f64, what: &str) {
 }
 
 #[test]
-fn special_experiment_reports_speed_at_switch_on_for_three_policies() {
+fn special_experiment_trains_the_default_preset_and_reports_speed_at_switch_on_for_three_policies()
+{
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("special");
     let o = iart(&[
@@ -114,6 +133,15 @@ fn special_experiment_reports_speed_at_switch_on_for_three_policies() {
     let close = |a: f64, b: &serde_json::Value| (a - b.as_f64().unwrap()).abs() < 1e-6;
     assert!(close(mean(&v_th), &v["v_at_switch_on_mean"]["therapist"]));
     assert!(close(mean(&v_gen), &v["v_at_switch_on_mean"]["history"]));
+    // The mean over "the second before" is one second of rows, not the model's (two-second) window.
+    assert!(close(
+        mean(&v_mean_1s_at_switch_on(&th)),
+        &policies[0]["v_mean_1s_at_switch_on"]["mean"]
+    ));
+    assert!(close(
+        mean(&v_mean_1s_at_switch_on(&gen)),
+        &policies[2]["v_mean_1s_at_switch_on"]["mean"]
+    ));
     assert!(
         mean(&v_th) < mean(&v_gen),
         "the on-stop therapist switches on at a lower speed ({:.1} mm/s) than the history therapist ({:.1})",
@@ -122,10 +150,34 @@ fn special_experiment_reports_speed_at_switch_on_for_three_policies() {
     );
     assert_eq!(v["targets"]["therapist_below_history"], true);
 
+    // The model is what `iart train` trains by default: the generalise preset, its two-second window
+    // and its committee, with the epochs and units the flags asked for.
+    let meta = iart_model::read_meta(&out.join("model.onnx")).unwrap();
+    let preset = iart_train::TrainConfig::generalising();
+    let s = &v["settings"];
+    assert_eq!(s["preset"], "generalise");
+    assert_eq!(s["window"].as_u64(), Some(preset.window as u64));
+    assert_eq!(s["members"].as_u64(), Some(preset.members as u64));
+    assert_eq!(
+        (s["epochs"].as_u64(), s["hidden"].as_u64()),
+        (Some(4), Some(16))
+    );
+    assert_eq!(meta.window, preset.window);
+    // As many members as the demonstration has folds of trials (at most the preset's), 16 units each.
+    let members = meta.provenance["members"].as_u64().unwrap() as usize;
+    assert!((2..=preset.members).contains(&members), "{members} members");
+    assert_eq!(v["train"]["members"].as_u64(), Some(members as u64));
+    assert_eq!(
+        meta.hidden,
+        16 * members,
+        "a folded committee of 16-unit members"
+    );
+
     // The model decided every row after its warm-up, and the agreement counts exactly those rows.
-    assert!(model[..29].iter().all(|r| r.source == 0));
-    assert!(model[29..].iter().all(|r| r.source == 1));
-    assert_eq!(a["n"].as_u64(), Some((model.len() - 29) as u64));
+    let warm_up = meta.window - 1;
+    assert!(model[..warm_up].iter().all(|r| r.source == 0));
+    assert!(model[warm_up..].iter().all(|r| r.source == 1));
+    assert_eq!(a["n"].as_u64(), Some((model.len() - warm_up) as u64));
 
     for f in ["v_switch_on.png", "v1s_switch_on.png", "loss.png"] {
         assert!(is_png(&out.join(f)), "{f}");
