@@ -56,17 +56,18 @@ pub fn replay_windowed(therapist: &DrawnTherapist, rows: &[Row], window: usize) 
     decided
 }
 
-/// Share (0–1) of `rows[from..]` on which `therapist` agrees with the recorded target.
-fn agreement(therapist: &DrawnTherapist, rows: &[Row], from: usize) -> f64 {
+/// Share (0–1) of `rows[from..]` on which `therapist` agrees with the recorded targets (`targets[k]`,
+/// [`target_of`] row `k`).
+fn agreement(therapist: &DrawnTherapist, rows: &[Row], targets: &[bool], from: usize) -> f64 {
     let decided = replay(therapist, rows);
     let n = rows.len().saturating_sub(from);
     if n == 0 {
         return 0.0;
     }
-    let same = rows[from..]
+    let same = targets[from..]
         .iter()
         .zip(&decided[from..])
-        .filter(|(r, &d)| target_of(r) == d)
+        .filter(|(t, d)| t == d)
         .count();
     same as f64 / n as f64
 }
@@ -76,6 +77,7 @@ fn ascend(
     family: TherapistFamily,
     mut params: Vec<(String, f64)>,
     rows: &[Row],
+    targets: &[bool],
     from: usize,
     fine: bool,
 ) -> (f64, Vec<(String, f64)>) {
@@ -86,6 +88,7 @@ fn ascend(
                 params: p.to_vec(),
             },
             rows,
+            targets,
             from,
         )
     };
@@ -116,13 +119,14 @@ fn ascend(
 /// `from` on, the rows the model is scored on); deterministic in `seed`. Returns it and its agreement on
 /// the demonstration (0–1).
 pub fn fit(family: TherapistFamily, demo: &[Row], from: usize, seed: u64) -> (DrawnTherapist, f64) {
+    let targets: Vec<bool> = demo.iter().map(target_of).collect();
     // Starts: therapists drawn from the family itself (its prior), each climbed on the coarse grid.
     let (_, params) = (0..STARTS)
         .map(|s| {
             let start = family
                 .draw(super::generalise::case_seed(seed, 0, 1000 + s))
                 .params;
-            ascend(family, start, demo, from, false)
+            ascend(family, start, demo, &targets, from, false)
         })
         .fold((f64::NEG_INFINITY, Vec::new()), |a, b| {
             if b.0 > a.0 {
@@ -131,7 +135,7 @@ pub fn fit(family: TherapistFamily, demo: &[Row], from: usize, seed: u64) -> (Dr
                 a
             }
         });
-    let (best, params) = ascend(family, params, demo, from, true);
+    let (best, params) = ascend(family, params, demo, &targets, from, true);
     (DrawnTherapist { family, params }, best)
 }
 
@@ -199,7 +203,8 @@ mod tests {
         let demo = record(&truth, 60.0, 5);
         let (fitted, acc) = fit(family, &demo, 29, 1);
         // Another therapist of the same family, its parameters drawn afresh, is the baseline to beat.
-        let other = agreement(&family.draw(12), &demo, 29);
+        let targets: Vec<bool> = demo.iter().map(target_of).collect();
+        let other = agreement(&family.draw(12), &demo, &targets, 29);
         assert!(acc > 0.98, "fitted agreement {acc}");
         assert!(acc >= other, "fitted {acc} vs another draw {other}");
         assert_eq!(fitted.family, family);
