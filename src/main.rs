@@ -62,3 +62,53 @@ fn main() -> anyhow::Result<()> {
         Command::Report(a) => iart::report::cli::run_report(a),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Cli;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_passes_clap_s_own_consistency_checks() {
+        Cli::command().debug_assert();
+    }
+
+    /// Every help text of `cmd` and its subcommands that shows rustdoc's link syntax, by path.
+    fn rustdoc_links(cmd: &clap::Command, path: &str, found: &mut Vec<String>) {
+        let mut texts: Vec<(String, String)> = Vec::new();
+        for (what, t) in [
+            ("about", cmd.get_about()),
+            ("long about", cmd.get_long_about()),
+        ] {
+            if let Some(t) = t {
+                texts.push((what.into(), t.to_string()));
+            }
+        }
+        for arg in cmd.get_arguments() {
+            let id = arg.get_id().to_string();
+            for t in [arg.get_help(), arg.get_long_help()].into_iter().flatten() {
+                texts.push((format!("--{id}"), t.to_string()));
+            }
+            for v in arg.get_possible_values() {
+                if let Some(t) = v.get_help() {
+                    texts.push((format!("--{id} {}", v.get_name()), t.to_string()));
+                }
+            }
+        }
+        for (what, t) in texts {
+            if ["[`", "`]", "]("].iter().any(|m| t.contains(m)) {
+                found.push(format!("{path} {what}: {t}"));
+            }
+        }
+        for sub in cmd.get_subcommands() {
+            rustdoc_links(sub, &format!("{path} {}", sub.get_name()), found);
+        }
+    }
+
+    #[test]
+    fn no_help_text_shows_rustdoc_link_syntax() {
+        let mut found = Vec::new();
+        rustdoc_links(&Cli::command(), "iart", &mut found);
+        assert!(found.is_empty(), "{}", found.join("\n"));
+    }
+}

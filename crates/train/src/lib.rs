@@ -113,9 +113,12 @@ impl Default for TrainConfig {
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
-    /// What generalises from one demonstration to a new curve ([`TrainConfig::generalising`]).
+    // The variants' doc comments are `--preset`'s help text: plain words, no rustdoc links.
+    /// The default: a committee of small LSTMs on e, v and is_track over two-second windows, which
+    /// carries over from one demonstration to a new curve.
     Generalise,
-    /// The paper's configuration ([`TrainConfig::default`]): 7 features, LSTM 100, 400 epochs.
+    /// The paper's configuration: all 7 features, one LSTM of 100 units, one-second windows, 400
+    /// epochs.
     Paper,
 }
 
